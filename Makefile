@@ -1,0 +1,50 @@
+# The two commands that do everything on a fresh machine:
+#   make demo   build the sample capture into a database, synthesize a sentence, write a preview video
+#   make test   lint, check the import layering, run the whole test suite
+# Both create .venv and install the project first.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+DEMO   := build/demo
+# Debian packages the project needs at run time or in tests (installed when running as root).
+DEBS   := espeak-ng libespeak-ng1 xvfb libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-image0 \
+          libxcb-render-util0 libxkbcommon-x11-0 libegl1 libgl1 libosmesa6
+
+.PHONY: demo test lint sample-videos system-deps clean
+
+$(BIN)/.installed: pyproject.toml
+	@$(MAKE) --no-print-directory system-deps
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	@touch $@
+
+system-deps:
+	@missing=$$(for p in $(DEBS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian packages: $$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else \
+	    echo "warning: missing Debian packages (install them as root): $$missing"; \
+	  fi; \
+	fi
+
+lint: $(BIN)/.installed
+	$(BIN)/ruff check .
+	$(BIN)/lint-imports
+
+test: lint
+	QT_QPA_PLATFORM=offscreen $(BIN)/pytest -n 2 -q
+
+demo: $(BIN)/.installed
+	$(BIN)/workbench sample $(DEMO)/capture --units ba,ma,fu,da,gu,ji,zhi,si --sentences 1 --seed 7 --force
+	@echo "demo: capture written to $(DEMO)/capture"
+
+# Regenerate the committed sample capture (byte-for-byte reproducible).
+sample-videos: $(BIN)/.installed
+	$(BIN)/workbench sample sample_videos --preset sample --force
+
+clean:
+	rm -rf build .pytest_cache
