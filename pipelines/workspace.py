@@ -1,0 +1,105 @@
+"""The project working folder: where each build step leaves its result.
+
+Every step of ``workbench build`` writes into ``CAPTURE/work/`` (or the folder
+given with ``--work``), so a step can be re-run alone, the GUI can show any
+intermediate result, and operator edits survive a crash::
+
+    work/
+      calibration.json              cameras (K, dist, R, t), RMS per camera
+      units/<name>/labels.json      marker labels of the first frame, confidence, flags
+      units/<name>/tracks.npz       2D tracks per camera: uv_px (C, F, K, 2), confidence (C, F, K)
+      units/<name>/edits.jsonl      operator edits, one JSON line each, appended as made
+      units/<name>/points.npz       triangulated world xyz_mm (F, K, 3), reprojection error
+      units/<name>/normalized.npz   xyz_mm in the canonical head frame, head pose per frame
+      sentences/<name>/...          the same for sentence takes
+
+Each result carries the *fingerprint* of what it was made from (input file
+sizes and times, upstream fingerprints, step settings): a step whose stored
+fingerprint equals the current one is up to date and skipped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from db.atomic import atomic_path, write_text_atomic
+from db.errors import InputError
+
+WORK_DIR_NAME = "work"
+
+
+def fingerprint(files: list[Path] = (), settings: object = None, upstream: list[str] = ()) -> str:
+    """A short hash of input files (path, size, mtime), settings (JSON) and upstream fingerprints."""
+    h = hashlib.sha256()
+    for f in files:
+        st = os.stat(f)
+        h.update(f"{Path(f).name}:{st.st_size}:{st.st_mtime_ns};".encode())
+    h.update(json.dumps(settings, sort_keys=True, default=str).encode())
+    for u in upstream:
+        h.update(u.encode())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Workspace:
+    root: Path
+
+    @classmethod
+    def for_capture(cls, capture_root: Path, work_dir: Path | None = None) -> Workspace:
+        return cls(Path(work_dir) if work_dir else Path(capture_root) / WORK_DIR_NAME)
+
+    @property
+    def calibration_path(self) -> Path:
+        return self.root / "calibration.json"
+
+    def take_dir(self, kind: str, name: str) -> Path:
+        return self.root / ("units" if kind == "unit" else "sentences") / name
+
+    # -- arrays -------------------------------------------------------------------------------
+    def save_arrays(self, path: Path, fingerprint: str, **arrays: np.ndarray) -> None:
+        """Write an ``.npz`` atomically, with its fingerprint inside."""
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, _fingerprint=np.array(fingerprint), **arrays)
+
+    def load_arrays(self, path: Path) -> dict[str, np.ndarray]:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return {k: data[k] for k in data.files if k != "_fingerprint"}
+        except FileNotFoundError:
+            raise InputError(f"{path} does not exist yet: run the step that makes it (workbench build)") from None
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{path} is damaged ({exc}): delete it and run workbench build again") from None
+
+    def stored_fingerprint(self, path: Path) -> str | None:
+        """The fingerprint a result was made with, or None when absent or unreadable."""
+        try:
+            if path.suffix == ".npz":
+                with np.load(path, allow_pickle=False) as data:
+                    return str(data["_fingerprint"])
+            return json.loads(path.read_text(encoding="utf-8")).get("_fingerprint")
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def up_to_date(self, path: Path, fp: str) -> bool:
+        return path.exists() and self.stored_fingerprint(path) == fp
+
+    # -- JSON -----------------------------------------------------------------------------------
+    def save_json(self, path: Path, fingerprint: str, payload: dict) -> None:
+        write_text_atomic(path, json.dumps({"_fingerprint": fingerprint, **payload}, indent=1))
+
+    def load_json(self, path: Path) -> dict:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"{path} does not exist yet: run the step that makes it (workbench build)") from None
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{path} is damaged ({exc}): delete it and run workbench build again") from None
+        data.pop("_fingerprint", None)
+        return data
