@@ -1,0 +1,88 @@
+"""Marker layouts: the built-in paper56 and the validating loader."""
+
+import re
+
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from db.layout import GROUPS, load_layout, parse_layout
+
+MARKER = '[[marker]]\nname = "{name}"\ngroup = "{group}"\nrigid = {rigid}\nxyz = {xyz}\n'
+
+
+def layout_text(markers):
+    return 'name = "t"\n' + "".join(MARKER.format(**m) for m in markers)
+
+
+def rigid_three():
+    return [
+        dict(name="a", group="face", rigid="true", xyz="[0.0, 40.0, 90.0]"),
+        dict(name="b", group="face", rigid="true", xyz="[0.0, -5.0, 105.0]"),
+        dict(name="c", group="face", rigid="true", xyz="[60.0, 10.0, 60.0]"),
+    ]
+
+
+def test_paper56_has_the_papers_feature_points():
+    lay = load_layout("paper56")
+    assert len(lay) == 56
+    lips = lay.group_mask("lip_outer", "lip_middle", "lip_inner")
+    assert lips.sum() == 47 and lay.group_mask("face").sum() == 9
+    names = lay.names
+    for required in ("lip_outer_corner_l", "lip_outer_corner_r", "lip_outer_philtrum", "lip_outer_lower_c",
+                     "lip_middle_lower_c", "lip_inner_upper_c", "chin_c"):
+        assert required in names
+    face = [m for m in lay.markers if m.group == "face"]
+    midline = [m for m in face if m.xyz_mm[0] == 0.0]
+    one_side = [m for m in face if m.xyz_mm[0] > 0]
+    assert len(midline) == 3 and len(one_side) == 6
+    rigid = lay.neutral_mm[lay.rigid_mask]
+    assert len(rigid) >= 3 and np.linalg.matrix_rank(rigid - rigid.mean(0)) >= 2
+    # the lips are symmetric about the midline: every _l marker has an _r twin mirrored in x
+    for m in lay.markers:
+        if m.group != "face" and re.search(r"_l\d*$", m.name):
+            twin = lay.markers[lay.index(re.sub(r"_l(\d*)$", r"_r\1", m.name))]
+            assert twin.xyz_mm == pytest.approx((-m.xyz_mm[0], m.xyz_mm[1], m.xyz_mm[2]))
+
+
+def test_valid_custom_layout_parses():
+    lay = parse_layout(layout_text(rigid_three()), "custom.toml")
+    assert lay.names == ["a", "b", "c"] and lay.rigid_mask.all()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"group": "nose"}, r"custom.toml:9: marker 'b' has unknown group 'nose'"),
+        ({"name": "a"}, r"custom.toml:8: duplicate marker name 'a' \(first at line 3\)"),
+        ({"rigid": '"yes"'}, r"custom.toml:10: marker 'b': rigid must be true or false"),
+        ({"xyz": "[1.0, 2.0]"}, r"custom.toml:11: marker 'b': xyz must be three finite numbers"),
+        ({"xyz": '["a", 1, 2]'}, r"custom.toml:11: marker 'b': xyz must be three"),
+    ],
+)
+def test_bad_marker_is_reported_with_its_line(change, message):
+    markers = rigid_three()
+    markers[1].update(change)
+    with pytest.raises(InputError, match=message):
+        parse_layout(layout_text(markers), "custom.toml")
+
+
+def test_too_few_or_collinear_rigid_markers():
+    markers = rigid_three()
+    markers[2]["rigid"] = "false"
+    with pytest.raises(InputError, match="has 2 rigid marker"):
+        parse_layout(layout_text(markers), "custom.toml")
+    markers = rigid_three()
+    markers[2]["xyz"] = "[0.0, 100.0, 70.0]"  # on the line through a and b
+    with pytest.raises(InputError, match="lie on a line"):
+        parse_layout(layout_text(markers), "custom.toml")
+
+
+def test_unknown_key_and_bad_toml():
+    markers = rigid_three()
+    text = layout_text(markers).replace('rigid = true\nxyz = [0.0, -5.0', 'rigid = true\ncolour = 1\nxyz = [0.0, -5.0')
+    with pytest.raises(InputError, match=r"custom.toml:11: unknown key 'colour'"):
+        parse_layout(text, "custom.toml")
+    with pytest.raises(InputError, match="not valid TOML"):
+        parse_layout("name = ", "custom.toml")
+    assert set(GROUPS) == {"lip_outer", "lip_middle", "lip_inner", "face"}
