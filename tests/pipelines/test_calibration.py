@@ -1,0 +1,202 @@
+"""pipelines.calibration: the real multi-camera fixture and synthetic rigs with partial views."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from pipelines.calibration import CalibrationInput, PlanarTarget, calibrate_cameras
+
+# --- the real fixture (OpenCV's MultiViewTest.OneLine) ----------------------------------------
+FIXTURE_CAMERAS = ("cam_0", "cam_1", "cam_3")
+FIXTURE_FRAMES = 96
+FIXTURE_GRID = (8, 11, 40.0)  # points per row, rows, spacing mm (0.04 m)
+PUBLISHED_R = {
+    "cam_1": [0.9996914489704484, -0.01160060078752197, -0.02196435559568884,
+              0.012283315339906, 0.9994374509454836, 0.03120739995344806,
+              0.02158997497973892, -0.03146756598408248, 0.9992715673286274],
+    "cam_3": [0.9988848194142131, -0.0255827884561986, -0.03968171466355882,
+              0.0261796234191418, 0.999550713317242, 0.0145944792515729,
+              0.03929051872229011, -0.0156170561181697, 0.9991057815350362],
+}
+PUBLISHED_T_M = {
+    "cam_1": [0.5078811293323259, 0.002753469433719865, 0.02413521839310227],
+    "cam_3": [1.007213763725429, 0.01645068247976361, 0.05394643957910365],
+}
+
+
+def rotation_error_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def load_fixture(folder) -> CalibrationInput:
+    detections = []
+    for name in FIXTURE_CAMERAS:
+        doc = json.loads((folder / f"{name}.json").read_text())
+        views = {}
+        for f in range(FIXTURE_FRAMES):
+            if f"frame_{f}" in doc:
+                uv = np.array(doc[f"frame_{f}"]["data"], dtype=np.float64).reshape(-1, 2)
+                views[f] = (np.arange(len(uv)), uv)
+        detections.append(views)
+    return CalibrationInput(PlanarTarget.asymmetric_circles(*FIXTURE_GRID), FIXTURE_CAMERAS,
+                            ((1920, 1080),) * 3, tuple(detections))
+
+
+def test_real_fixture_matches_published_poses(shared_fixtures):
+    inp = load_fixture(shared_fixtures / "multiview" / "3cams-one-line")
+    calls = []
+    result = calibrate_cameras(inp, model="rational", progress=lambda s, d, t: calls.append((d, t)))
+    assert result.overall_rms_px <= 0.3
+    assert calls[-1][0] == calls[-1][1]
+    rig = result.camera_set
+    np.testing.assert_array_equal(rig[0].R, np.eye(3))
+    np.testing.assert_array_equal(rig[0].t_mm, np.zeros(3))
+    for name in ("cam_1", "cam_3"):
+        cam = rig.by_name(name)
+        R_gt = np.array(PUBLISHED_R[name]).reshape(3, 3)
+        t_gt = np.array(PUBLISHED_T_M[name]) * 1000.0
+        assert rotation_error_deg(R_gt, cam.R) <= 1.0
+        centre_err_mm = np.linalg.norm(-R_gt.T @ t_gt - cam.centre_mm)
+        assert centre_err_mm <= 10.0
+        # what we measure here (docs/geometry.md): 0.001 deg, 0.005 mm; keep a margin
+        assert rotation_error_deg(R_gt, cam.R) <= 0.05
+        assert centre_err_mm <= 1.0
+    assert result.frames_used == {"cam_0": 45, "cam_1": 47, "cam_3": 44}
+    seen = np.isfinite(result.per_view_err_px)
+    assert seen.sum() == 45 + 47 + 44
+    assert np.nanmax(result.per_view_err_px) < 1.0
+
+
+# --- synthetic rigs ------------------------------------------------------------------------
+SIZE = (960, 720)
+K_TRUE = np.array([[1000.0, 0.0, 478.0], [0.0, 1003.0, 362.0], [0.0, 0.0, 1.0]])
+DIST_TRUE = np.array([-0.15, 0.12, 0.0008, -0.0005, 0.0])
+GRID = np.array([[i * 30.0, j * 30.0, 0.0] for j in range(6) for i in range(9)])  # 54 corners, 240 x 150 mm
+
+
+def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = target - centre
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return R, -R @ centre
+
+
+def synthetic_rig():
+    face = np.array([0.0, 0.0, 600.0])
+    rig = [(np.eye(3), np.zeros(3))]
+    for side in (-1, 1):
+        rig.append(look_at(np.array([side * 330.0, -20.0, 80.0]), face))
+    return rig
+
+
+def synthetic_input(frames=36, noise_px=0.15, occlude=0.3, seed=0, only=None):
+    """Board poses around the face; each view keeps the corners inside the image, with random
+    occlusion of a band of columns in a fraction ``occlude`` of views.  ``only``: per frame
+    the set of cameras that may see the board (default: front + one side camera)."""
+    rng = np.random.default_rng(seed)
+    rig = synthetic_rig()
+    dets = [{}, {}, {}]
+    poses = {}
+    centre = GRID.mean(0)
+    for f in range(frames):
+        side = 1 + f % 2
+        Rb = cv2.Rodrigues(rng.uniform(-0.7, 0.7, 3) + [0.0, (0.35 if side == 1 else -0.35), 0.0])[0]
+        tb = np.array([rng.uniform(-90, 90), rng.uniform(-70, 70), rng.uniform(520, 700)]) - Rb @ centre
+        poses[f] = (Rb, tb)
+        world = GRID @ Rb.T + tb
+        cams = only(f) if only else (0, side)
+        for c in cams:
+            R, t = rig[c]
+            uv = cv2.projectPoints(world, cv2.Rodrigues(R)[0], t, K_TRUE, DIST_TRUE)[0].reshape(-1, 2)
+            uv += rng.normal(0.0, noise_px, uv.shape)
+            ok = (uv[:, 0] > 5) & (uv[:, 0] < SIZE[0] - 5) & (uv[:, 1] > 5) & (uv[:, 1] < SIZE[1] - 5)
+            if rng.random() < occlude:
+                lo = rng.integers(0, 6)
+                ok &= ~((GRID[:, 0] >= lo * 30.0) & (GRID[:, 0] <= (lo + 3) * 30.0))
+            ids = np.flatnonzero(ok)
+            perm = rng.permutation(len(ids))  # detectors need not report ids in order
+            dets[c][f] = (ids[perm], uv[ids[perm]])
+    inp = CalibrationInput(PlanarTarget(GRID), ("front", "left", "right"), (SIZE,) * 3, tuple(dets))
+    return inp, rig, poses
+
+
+def test_synthetic_partial_views_recover_the_rig():
+    inp, rig, poses = synthetic_input(frames=48)
+    partial = sum(len(v[0]) < len(GRID) for d in inp.detections for v in d.values())
+    assert partial > 10  # the test really exercises partial views
+    result = calibrate_cameras(inp, model="standard")
+    assert result.overall_rms_px < 0.3
+    for cam, (R, t) in zip(result.camera_set, rig):
+        # 0.15 px noise, 24 views per camera pair: errors come from the intrinsics
+        # (principal point within ~2 px); measured 0.02-0.09 deg, 0.3-0.9 mm here
+        assert rotation_error_deg(R, cam.R) < 0.25
+        assert np.linalg.norm(cam.centre_mm - (-R.T @ t)) < 1.5
+        np.testing.assert_allclose(cam.K, K_TRUE, atol=3.0)
+        assert result.rms_px[cam.name] < 0.3
+    # board poses in the world, for the frames of the joint solve
+    for b, f in enumerate(result.frames):
+        if result.joint[b]:
+            Rb, tb = poses[int(f)]
+            assert rotation_error_deg(Rb, result.board_R[b]) < 0.2
+            assert np.linalg.norm(result.board_t_mm[b] - tb) < 1.0
+    # a camera that did not see the board in a frame has no error there
+    assert np.all(np.isnan(result.per_view_err_px[2, ::2]))
+    assert result.camera_set.rms_px == result.rms_px
+
+
+def test_too_few_views_names_the_camera():
+    inp, _, _ = synthetic_input(frames=36)
+    right = {f: v for i, (f, v) in enumerate(sorted(inp.detections[2].items())) if i < 3}
+    few = CalibrationInput(inp.target, inp.camera_names, inp.size_px, (inp.detections[0], inp.detections[1], right))
+    with pytest.raises(InputError, match="only 3 usable frame.*right calibration video"):
+        calibrate_cameras(few)
+
+
+def test_camera_never_together_with_the_others_is_input_error():
+    # the right camera sees the board only in frames no other camera sees
+    inp, _, _ = synthetic_input(frames=36, only=lambda f: (0, 1) if f % 2 else (2,))
+    with pytest.raises(InputError, match="right camera"):
+        calibrate_cameras(inp)
+
+
+def test_views_with_a_single_row_of_points_are_not_used():
+    inp, _, _ = synthetic_input(frames=36)
+    dets = [dict(d) for d in inp.detections]
+    f0 = sorted(dets[1])[0]
+    ids, uv = dets[1][f0]
+    row = ids < 9  # first row of the grid only: collinear
+    dets[1][f0] = (ids[row], uv[row])
+    result = calibrate_cameras(CalibrationInput(inp.target, inp.camera_names, inp.size_px, tuple(dets)))
+    b = int(np.flatnonzero(result.frames == f0)[0])
+    assert np.isnan(result.per_view_err_px[1, b])
+    assert result.frames_used["left"] == len(inp.detections[1]) - 1
+
+
+def test_long_videos_are_subsampled_evenly(monkeypatch):
+    import pipelines.calibration as calibration
+
+    monkeypatch.setattr(calibration, "MAX_JOINT_FRAMES", 10)
+    monkeypatch.setattr(calibration, "MAX_VIEWS_PER_CAMERA", 12)
+    inp, rig, _ = synthetic_input(frames=36)
+    result = calibrate_cameras(inp)
+    assert result.joint.sum() == 10
+    joint_frames = result.frames[result.joint]
+    assert joint_frames[0] == result.frames[0] and np.all(np.diff(joint_frames) >= 3)  # spread over the video
+    # front: 12 views for its intrinsics + joint frames outside them; a view in neither is unused
+    used = np.isfinite(result.per_view_err_px)
+    assert result.frames_used == {n: int(used[c].sum()) for c, n in enumerate(inp.camera_names)}
+    assert 12 <= result.frames_used["front"] < 36
+    assert rotation_error_deg(rig[1][0], result.camera_set[1].R) < 1.0
+
+
+def test_unknown_model_is_input_error():
+    inp, _, _ = synthetic_input(frames=8)
+    with pytest.raises(InputError, match="unknown lens model"):
+        calibrate_cameras(inp, model="fisheye")
