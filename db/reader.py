@@ -1,0 +1,375 @@
+"""Read a viseme database file (:mod:`db.schema`) into :class:`db.records.Database`, validating as it goes.
+
+Everything wrong with the file is an :class:`db.errors.InputError` naming the file and the path
+inside it, e.g. ``DB.h5: /units/ba/xyz has shape (10, 55, 3), expected (N, 56, 3): rebuild the
+database with workbench build``.  Checked: the file exists and is HDF5, carries a
+``schema_version`` we can read (older versions are migrated in memory, newer ones refused),
+every required group, dataset and attribute is there with the right shape and dtype, and no
+NaN sits where NaN is not allowed.  A damaged file that HDF5 itself cannot read raises
+InputError too, never an h5py exception.
+
+    from db.reader import read_database
+    db = read_database("S01.h5")
+    db.units["ba"].xyz_mm          # (N, K, 3) mm, normalized head frame
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+from collections.abc import Iterator
+from datetime import datetime
+from pathlib import Path
+
+import h5py
+import numpy as np
+from h5py import h5a, h5d, h5s, h5t
+
+from db.errors import InputError
+from db.records import (
+    ENDPOINT_IMPORTANCE,
+    UNIT_CLASSES,
+    CameraRecord,
+    Database,
+    FaceMesh,
+    PhoneRow,
+    Provenance,
+    SentenceRecord,
+    UnitRecord,
+    VisemeRow,
+)
+from db.schema import (
+    DATASETS,
+    DEFAULT_SCALE_NORMALIZATION,
+    MIGRATIONS,
+    REBUILD,
+    SCHEMA_VERSION,
+    TABLE_FIELDS,
+    match_shape,
+)
+
+#: What HDF5 / numpy raise on a damaged file; turned into one InputError line.
+_DAMAGE = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, MemoryError, OverflowError)
+_ENDPOINT_TOL = 1e-9
+
+
+def _short(value: object, limit: int = 60) -> str:
+    text = " ".join(str(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _dtype_name(dt: np.dtype) -> str:
+    if h5py.check_string_dtype(dt) is not None:
+        return "str"
+    if dt.names:
+        return "compound(" + ", ".join(dt.names) + ")"
+    return str(dt)
+
+
+def _text(value: object) -> str:
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
+class _Reader:
+    """Validated access to an open file; every failure names ``label`` and the path inside."""
+
+    def __init__(self, f: h5py.File, label: str):
+        self.f = f
+        self.label = label
+
+    def fail(self, path: str, what: str) -> None:
+        raise InputError(f"{self.label}: {path} {what}: {REBUILD}")
+
+    # -- primitives ------------------------------------------------------------------------
+    def absent(self, path: str, exc: Exception, required: bool, expected: str) -> None:
+        """Opening ``path`` failed: fail as damaged or the wrong kind if it is there, as missing if
+        it is not and ``required``; return None for an absent optional item."""
+        try:
+            linked = path in self.f
+        except _DAMAGE:
+            linked = False
+        if linked:
+            obj = self.f.get(path)  # None: the object itself cannot be read
+            if obj is None:
+                self.fail(path, f"cannot be read ({_short(exc, 80)}): the file is damaged")
+            self.fail(path, f"is a {'group' if isinstance(obj, h5py.Group) else 'dataset'}, expected a {expected}")
+        if required:
+            self.fail(path, "is missing")
+
+    def group(self, path: str, required: bool = True) -> h5py.Group | None:
+        try:
+            obj = self.f[path]
+        except KeyError as exc:
+            return self.absent(path, exc, required, "group")
+        if not isinstance(obj, h5py.Group):
+            self.fail(path, "is a dataset, expected a group")
+        return obj
+
+    def data(self, template: str, dims: dict[str, int], required: bool | None = None, **names: str):
+        """The dataset of ``template`` (a :data:`db.schema.DATASETS` key) checked against its spec.
+        Returns float64/int64 arrays, a tuple of str, or a list of row tuples; None if absent."""
+        spec = DATASETS[template]
+        path = template.format(**names)
+        try:  # the low-level API: three times faster than h5py's Dataset objects for small arrays
+            obj = h5d.open(self.f.id, path.encode())
+        except KeyError as exc:  # missing, damaged, or a group under that name
+            return self.absent(path, exc, spec.required if required is None else required, "dataset")
+        if spec.dtype in ("float64", "int64"):  # class check without building a numpy dtype (fast)
+            cls = obj.get_type().get_class()
+            ok = cls == (h5t.FLOAT if spec.dtype == "float64" else h5t.INTEGER)
+        else:
+            dt = obj.dtype
+            fields = TABLE_FIELDS.get(path, ())
+            ok = (h5py.check_string_dtype(dt) is not None if spec.dtype == "str" else dt.names is not None and all(
+                n in dt.names and h5py.check_string_dtype(dt[n]) is not None for n in fields))
+        if not ok:
+            expected = spec.dtype if spec.dtype != "table" else "compound(" + ", ".join(TABLE_FIELDS[path]) + ")"
+            self.fail(path, f"has dtype {_dtype_name(obj.dtype)}, expected {expected}")
+        if not match_shape(spec, obj.shape, dims):
+            self.fail(path, f"has shape {obj.shape}, expected {spec.shape_text(dims)}")
+        if spec.dtype == "str":
+            return tuple(h5py.Dataset(obj).asstr()[()].tolist())
+        if spec.dtype == "table":
+            rows = h5py.Dataset(obj)[()]
+            return [tuple(_text(row[n]) for n in TABLE_FIELDS[path]) for row in rows]
+        # HDF5 converts any stored float (or int for int64) width into the array's dtype
+        arr = np.empty(obj.shape, dtype=np.int64 if spec.dtype == "int64" else np.float64)
+        if arr.size:
+            obj.read(h5s.ALL, h5s.ALL, arr)
+        if spec.dtype == "int64":
+            return arr
+        if spec.nan_ok:
+            if np.isinf(arr).any():
+                self.fail(path, f"contains {int(np.isinf(arr).sum())} infinite values (unmeasured must be NaN)")
+        elif not np.isfinite(arr).all():
+            self.fail(path, f"contains {int((~np.isfinite(arr)).sum())} NaN or infinite values, which are not "
+                      "allowed there")
+        return arr
+
+    def attr(self, obj: h5py.HLObject, path: str, name: str, kind: str, required: bool = True, default=None):
+        """Attribute ``name`` of ``obj`` as ``kind`` (str | int | float); ``default`` if optional and absent."""
+        try:
+            aid = h5a.open(obj.id, name.encode())
+        except KeyError:
+            if required:
+                self.fail(path, f"has no attribute {name!r}")
+            return default
+        dt = aid.dtype
+        if dt.kind == "S" and aid.shape == ():  # a fixed-length string, as we write: read it directly
+            raw = np.empty((), dtype=dt)
+            aid.read(raw)
+            value = raw[()]
+        else:  # anything else (variable-length strings from other tools, numbers) the h5py way
+            value = obj.attrs[name]
+        if kind == "str" and isinstance(value, (str, bytes)):
+            return _text(value)
+        if kind == "int" and isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+            return int(value)
+        if kind == "float" and isinstance(value, (int, float, np.integer, np.floating)) and \
+                not isinstance(value, (bool, np.bool_)):
+            return float(value)
+        self.fail(path, f"attribute {name!r} is {_short(repr(value))}, expected {'a' if kind != 'int' else 'an'} "
+                  f"{ {'str': 'string', 'int': 'integer', 'float': 'number'}[kind] }")
+        return None  # unreachable
+
+    # -- records ---------------------------------------------------------------------------
+    def layout(self) -> tuple[str, tuple[str, ...], np.ndarray]:
+        g = self.group("/layout")
+        name = self.attr(g, "/layout", "name", "str", required=False, default="")
+        dims: dict[str, int] = {}
+        names = self.data("/layout/names", dims)
+        if not names:
+            self.fail("/layout/names", "is empty")
+        if len(set(names)) != len(names):
+            self.fail("/layout/names", "lists a marker name twice")
+        return name, names, self.data("/layout/neutral", dims)
+
+    def provenance(self, obj: h5py.Group, path: str) -> Provenance | None:
+        text = self.attr(obj, path, "provenance", "str", required=False)
+        if text is None:
+            return None
+        try:
+            return Provenance.from_json(text)
+        except ValueError as exc:  # JSONDecodeError is a ValueError
+            self.fail(path, f"attribute 'provenance' is not valid provenance JSON ({_short(exc)})")
+        return None  # unreachable
+
+    def tracks(self, kind: str, name: str, k: int, required: bool | None = None) -> tuple:
+        """xyz, raw_xyz, reproj_err_px, confidence of a unit or sentence, and its bound dims."""
+        dims = {"K": k}
+        get = [self.data(f"/{kind}s/{{{kind}}}/{leaf}", dims, req, **{kind: name})
+               for leaf, req in (("xyz", required), ("raw_xyz", required), ("reproj_err_px", False),
+                                 ("confidence", False))]
+        n = dims["N"]
+        reproj = get[2] if get[2] is not None else np.full((n, k), np.nan)
+        conf = get[3] if get[3] is not None else np.full((n, k), np.nan)
+        base = f"/{kind}s/{name}"
+        if (reproj < 0).any():
+            self.fail(f"{base}/reproj_err_px", "has negative values")
+        if ((conf < 0) | (conf > 1)).any():
+            self.fail(f"{base}/confidence", "has values outside [0, 1]")
+        return get[0], get[1], reproj, conf, dims
+
+    def unit(self, name: str, k: int) -> UnitRecord:
+        base = f"/units/{name}"
+        g = self.group(base)
+        xyz, raw, reproj, conf, dims = self.tracks("unit", name, k)
+        importance = self.data("/units/{unit}/importance", dims, unit=name)
+        if np.abs(importance[[0, -1]] - ENDPOINT_IMPORTANCE).max() > _ENDPOINT_TOL:
+            self.fail(f"{base}/importance", "must be 1 on the first and last frame (eq. 2)")
+        classes = []
+        for attr in ("start_class", "end_class"):
+            value = self.attr(g, base, attr, "str")
+            if value not in UNIT_CLASSES:
+                self.fail(base, f"attribute {attr!r} is {_short(repr(value))}, expected 'U1' or 'U2'")
+            classes.append(value)
+        viseme = self.attr(g, base, "viseme", "str")
+        if not viseme:
+            self.fail(base, "attribute 'viseme' is empty")
+        return UnitRecord(name, viseme, classes[0], classes[1], xyz, raw, importance, reproj, conf,
+                          self.provenance(g, base))
+
+    def sentence(self, name: str, k: int) -> SentenceRecord:
+        g = self.group(f"/sentences/{name}")
+        dims: dict[str, int] = {}
+        syllables = self.data("/sentences/{sentence}/syllables", dims, True, sentence=name)
+        bounds = self.data("/sentences/{sentence}/boundaries_s", dims, True, sentence=name)
+        if (np.diff(bounds) < 0).any():
+            self.fail(f"/sentences/{name}/boundaries_s", "decreases; syllable boundaries must be in time order")
+        xyz, raw, reproj, conf, _ = self.tracks("sentence", name, k, required=True)
+        return SentenceRecord(name, syllables, bounds, xyz, raw, reproj, conf, self.provenance(g, f"/sentences/{name}"))
+
+    def camera(self, name: str) -> CameraRecord:
+        base = f"/calibration/{name}"
+        g = self.group(base)
+        arrays = [self.data(f"/calibration/{{camera}}/{leaf}", {}, camera=name) for leaf in ("K", "dist", "R", "t")]
+        size = g.attrs.get("size_px", (0, 0))
+        size = np.asarray(size)
+        if size.shape != (2,) or size.dtype.kind not in "iu" or (size < 0).any():
+            self.fail(base, f"attribute 'size_px' is {_short(repr(size))}, expected (width, height) integers")
+        rms = self.attr(g, base, "rms_px", "float", required=False, default=math.nan)
+        if math.isinf(rms) or rms < 0:
+            self.fail(base, f"attribute 'rms_px' is {rms}, expected a non-negative number or NaN")
+        return CameraRecord(name, *arrays, size_px=(int(size[0]), int(size[1])), rms_px=rms)
+
+    def face(self) -> FaceMesh | None:
+        if self.group("/face", required=False) is None:
+            return None
+        dims: dict[str, int] = {}
+        vertices = self.data("/face/vertices_mm", dims, True)
+        faces = self.data("/face/faces", dims, True)
+        if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            self.fail("/face/faces", f"indexes vertices outside 0..{len(vertices) - 1}")
+        return FaceMesh(vertices, faces)
+
+    def table(self, path: str, key: str) -> list[tuple[str, ...]]:
+        rows = self.data(path, {})
+        seen: set[str] = set()
+        for row in rows:
+            if row[0] in seen:
+                self.fail(path, f"lists {key} {row[0]!r} twice")
+            seen.add(row[0])
+        return rows
+
+    def database(self) -> Database:
+        root = self.f
+        speaker = self.attr(root, "/", "speaker", "str")
+        fps = self.attr(root, "/", "fps", "float")
+        if not (math.isfinite(fps) and fps > 0):
+            self.fail("/", f"attribute 'fps' is {fps}, expected a positive number of frames per second")
+        created = self.attr(root, "/", "created", "str")
+        try:
+            datetime.fromisoformat(created)
+        except ValueError:
+            self.fail("/", f"attribute 'created' is {_short(repr(created))}, expected an ISO 8601 time")
+        layout_name, names, neutral = self.layout()
+        k = len(names)
+        cameras = {c: self.camera(c) for c in self.group("/calibration")}
+        units = {u: self.unit(u, k) for u in self.group("/units")}
+        sentences_group = self.group("/sentences", required=False)
+        sentences = {s: self.sentence(s, k) for s in (sentences_group or ())}
+        return Database(
+            speaker=speaker, fps=fps, layout_name=layout_name, layout_names=names, neutral_mm=neutral,
+            cameras=cameras, units=units,
+            phones=[PhoneRow(*row) for row in self.table("/phones", "phone")],
+            visemes=[VisemeRow(*row) for row in self.table("/visemes", "viseme")],
+            sentences=sentences, face=self.face(),
+            software_version=self.attr(root, "/", "software_version", "str"), created=created,
+            schema_version=SCHEMA_VERSION,
+            scale_normalization=self.attr(root, "/", "scale_normalization", "str", required=False,
+                                          default=DEFAULT_SCALE_NORMALIZATION),
+        )
+
+
+def _upgraded(f: h5py.File, label: str) -> h5py.File:
+    """``f`` itself if current; an upgraded in-memory copy if older; InputError if newer."""
+    if "schema_version" not in f.attrs:
+        raise InputError(f"{label} is an HDF5 file but not a viseme database (no schema_version attribute): "
+                         "pass a database written by workbench build")
+    version = _Reader(f, label).attr(f, "/", "schema_version", "int")
+    if version > SCHEMA_VERSION:
+        raise InputError(f"{label} was written by a newer workbench (schema {version} > {SCHEMA_VERSION}): "
+                         "upgrade the workbench to read it")
+    if version == SCHEMA_VERSION:
+        return f
+    if any(v not in MIGRATIONS for v in range(version, SCHEMA_VERSION)):
+        raise InputError(f"{label} has schema version {version}, older than any this workbench can upgrade: "
+                         f"{REBUILD}")
+    mem = h5py.File(io.BytesIO(), "w")
+    try:
+        for key in f:
+            f.copy(f[key], mem, name=key)
+        mem.attrs.update(dict(f.attrs))
+        for v in range(version, SCHEMA_VERSION):
+            MIGRATIONS[v](mem)
+            mem.attrs["schema_version"] = v + 1
+    except BaseException:
+        mem.close()
+        raise
+    f.close()
+    return mem
+
+
+@contextlib.contextmanager
+def _opened(path: str | os.PathLike) -> Iterator[_Reader]:
+    """A validated, current-version reader on ``path``; every failure is an InputError."""
+    label = str(path)
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{label}: no such file: check the path, or build a database with workbench build")
+    if not p.is_file():
+        raise InputError(f"{label} is not a file: pass the database .h5 file itself")
+    if not h5py.is_hdf5(p):
+        raise InputError(f"{label} is not an HDF5 file: pass a database written by workbench build")
+    try:
+        f = h5py.File(p, "r")
+    except _DAMAGE as exc:
+        raise InputError(f"{label} cannot be opened ({_short(exc, 100)}): the file is truncated or damaged; "
+                         f"{REBUILD}") from None
+    try:
+        f = _upgraded(f, label)
+        yield _Reader(f, label)
+    except _DAMAGE as exc:
+        raise InputError(f"{label} is damaged ({type(exc).__name__}: {_short(exc, 100)}): {REBUILD}") from None
+    finally:
+        f.close()
+
+
+def read_database(path: str | os.PathLike) -> Database:
+    """Load and validate a whole database file.  Raises InputError for any problem with the file."""
+    with _opened(path) as reader:
+        return reader.database()
+
+
+def read_unit(path: str | os.PathLike, syllable: str) -> UnitRecord:
+    """Load one unit without reading the others (the layout is read to know K)."""
+    with _opened(path) as reader:
+        _, names, _ = reader.layout()
+        units = reader.group("/units")
+        if syllable not in units:
+            have = ", ".join(sorted(units)[:12]) + (", ..." if len(units) > 12 else "")
+            raise InputError(f"{path} has no unit {syllable!r} (it has {len(units)}: {have}): pick a recorded "
+                             "unit, or record this one and rebuild")
+        return reader.unit(syllable, len(names))

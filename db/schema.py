@@ -1,0 +1,215 @@
+"""The viseme database file format: HDF5, one file per speaker (CONTRACT.md section 3, extended).
+
+Version history (root attribute ``schema_version``)
+---------------------------------------------------
+- v1 (workbench 0.1): CONTRACT.md section 3 plus the extensions marked "ext" below: per-record
+  reprojection error, confidence and provenance, evaluation sentences, the neutral face mesh,
+  the layout name, the scale normalization used, camera image size and calibration RMS.
+
+A reader tolerates what it does not know (extra groups, datasets, attributes are ignored) and
+reads a missing *optional* item as its documented default, so files from other tools that
+write only the CONTRACT minimum open too.
+
+Datasets (K markers, N frames of one record, S syllables, V vertices, T triangles, n
+distortion coefficients, P phones, Q visemes; ``<unit>`` a toneless syllable such as ``ba``,
+``<sentence>`` a sentence folder name; strings are UTF-8, fixed-length as written (each dataset
+or attribute as wide as its longest entry; readers also accept variable-length))::
+
+    path                                   shape       dtype    units  NaN  required
+    /layout/names                          (K,)        str      -      no   yes
+    /layout/neutral                        (K, 3)      float64  mm     no   yes
+    /calibration/<camera>/K                (3, 3)      float64  px     no   yes
+    /calibration/<camera>/dist             (n,)        float64  -      no   yes
+    /calibration/<camera>/R                (3, 3)      float64  -      no   yes
+    /calibration/<camera>/t                (3,)        float64  mm     no   yes
+    /units/<unit>/xyz                      (N, K, 3)   float64  mm     yes  yes
+    /units/<unit>/raw_xyz                  (N, K, 3)   float64  mm     yes  yes
+    /units/<unit>/importance               (N,)        float64  -      no   yes
+    /units/<unit>/reproj_err_px            (N, K)      float64  px     yes  ext
+    /units/<unit>/confidence               (N, K)      float64  -      yes  ext
+    /sentences/<sentence>/syllables        (S,)        str      -      no   ext
+    /sentences/<sentence>/boundaries_s     (S + 1,)    float64  s      no   ext
+    /sentences/<sentence>/xyz              (N, K, 3)   float64  mm     yes  ext
+    /sentences/<sentence>/raw_xyz          (N, K, 3)   float64  mm     yes  ext
+    /sentences/<sentence>/reproj_err_px    (N, K)      float64  px     yes  ext
+    /sentences/<sentence>/confidence       (N, K)      float64  -      yes  ext
+    /face/vertices_mm                      (V, 3)      float64  mm     no   ext
+    /face/faces                            (T, 3)      int64    -      no   ext
+    /phones                                (P,)        table    -      no   yes
+    /visemes                               (Q,)        table    -      no   yes
+
+``/phones`` and ``/visemes`` are HDF5 compound datasets, one row per entry, every field a UTF-8
+string: ``/phones`` (phone, initial, final, viseme), ``/visemes`` (viseme, unit).  The file is
+HDF5 1.10 format (checksummed metadata), datasets contiguous unless written compressed.
+
+Attributes: ``/`` schema_version (int), speaker, fps (float, frames/s), software_version,
+created (ISO 8601), scale_normalization (ext, default "none"); ``/layout`` name (ext, default
+""); ``/calibration/<camera>`` size_px (2,) int (ext, (width, height), default (0, 0) =
+unknown), rms_px (ext, float px, NaN = not measured); ``/units/<unit>`` viseme, start_class,
+end_class ("U1" | "U2"); ``/units/<unit>`` and ``/sentences/<sentence>`` provenance (ext):
+JSON text ``{"source_videos": [str], "video_sha256": [str], "tracker": {settings},
+"software_version": str}`` (one attribute rather than a group of datasets: fewer HDF5 objects
+to open, a faster read; absent = provenance unknown).  Within a present ``/sentences/<sentence>``
+or ``/face`` group every dataset is required except reproj_err_px and confidence, which default
+to NaN (not measured), as for a unit.
+
+Migrations
+----------
+:data:`MIGRATIONS` maps a schema version ``v`` to a function that upgrades a file of version
+``v`` to ``v + 1`` *in place*.  The reader copies an older file into memory and applies the
+steps in order, so a file on disk is never modified.  A file newer than
+:data:`SCHEMA_VERSION` is refused: "was written by a newer workbench (schema N > 1): upgrade".
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.metadata
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import h5py
+import numpy as np
+
+SCHEMA_VERSION = 1
+#: version v -> in-place upgrade of an in-memory copy from v to v + 1 (sets schema_version).
+MIGRATIONS: dict[int, Callable[[h5py.File], None]] = {}
+
+#: File format bounds for h5py: HDF5 1.10 object headers and superblock carry checksums, so a
+#: damaged metadata byte is an error, not a silently wrong shape or attribute.  Readable by any
+#: HDF5 >= 1.10 (2016).
+LIBVER = ("v110", "v110")
+#: Variable-length UTF-8, which this reader accepts from other tools (our writer uses
+#: :func:`str_dtype`).
+STR_DTYPE = h5py.string_dtype("utf-8")
+
+
+def str_dtype(n_bytes: int) -> np.dtype:
+    """The string type the writer uses: fixed-length UTF-8 of ``n_bytes`` (>= 1), NUL-padded.
+
+    Not variable-length: a vlen string is a length plus a pointer into a heap, and one damaged
+    length byte makes HDF5 allocate up to 4 GB before it notices (measured: 4.1 GB, 14 s for a
+    names table).  Fixed-length strings are stored inline."""
+    return h5py.string_dtype("utf-8", max(1, int(n_bytes)))
+PHONES_FIELDS = ("phone", "initial", "final", "viseme")
+VISEMES_FIELDS = ("viseme", "unit")
+#: A sanity bound on any one size letter (N, V, ...): larger means a damaged header.
+MAX_DIM = 10_000_000
+#: What the reader tells the user to do about a damaged or incomplete file.
+REBUILD = "rebuild the database with workbench build"
+
+ROOT_ATTRS = ("schema_version", "speaker", "fps", "software_version", "created")
+DEFAULT_SCALE_NORMALIZATION = "none"
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """One dataset of the file.  ``shape`` entries are ints, size letters, or ``"S+1"``."""
+
+    path: str
+    shape: tuple[int | str, ...]
+    dtype: str  # float64 | int64 | str | table
+    units: str
+    nan_ok: bool
+    required: bool
+    doc: str
+
+    def shape_text(self, dims: dict[str, int] | None = None) -> str:
+        """``(N, 56, 3)``: the shape with known letters filled in from ``dims``."""
+        dims = dims or {}
+        parts = []
+        for s in self.shape:
+            if isinstance(s, str):
+                letter, plus = _split(s)
+                s = dims[letter] + plus if letter in dims else s.replace("+", " + ")
+            parts.append(str(s))
+        return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+
+    @property
+    def display_path(self) -> str:
+        """The path as the docs write it: ``/units/<unit>/xyz``."""
+        return self.path.replace("{", "<").replace("}", ">")
+
+    def doc_row(self) -> str:
+        """The row of this dataset in docs/database.md's table."""
+        return (f"| `{self.display_path}` | {self.shape_text()} | {self.dtype} | {self.units} | "
+                f"{'yes' if self.nan_ok else 'no'} | {'yes' if self.required else 'ext'} | {self.doc} |")
+
+
+@functools.cache
+def _split(letter_expr: str) -> tuple[str, int]:
+    """``"S+1"`` -> ``("S", 1)``, ``"N"`` -> ``("N", 0)``."""
+    m = re.fullmatch(r"([A-Za-z]+)(?:\+(\d+))?", letter_expr)
+    assert m, letter_expr
+    return m.group(1), int(m.group(2) or 0)
+
+
+def match_shape(spec: DatasetSpec, actual: tuple[int, ...] | None, dims: dict[str, int]) -> bool:
+    """Does ``actual`` fit ``spec.shape``?  Unknown letters are bound into ``dims`` (only on a match)."""
+    if actual is None or len(actual) != len(spec.shape):
+        return False
+    bound: dict[str, int] = {}
+    for want, got in zip(spec.shape, actual):
+        if want.__class__ is int:
+            if want != got:
+                return False
+            continue
+        letter, plus = _split(want)
+        value = got - plus
+        known = dims.get(letter, bound.get(letter))
+        if known is None:
+            if value < 0 or value > MAX_DIM:
+                return False
+            bound[letter] = value
+        elif known != value:
+            return False
+    dims.update(bound)
+    return True
+
+
+def _ds(path, shape, dtype, units, nan_ok, required, doc) -> DatasetSpec:
+    return DatasetSpec(path, shape, dtype, units, nan_ok, required, doc)
+
+
+_F, _S = "float64", "str"
+#: Every dataset of schema v1, in file order.  ``{}`` fields are group names.
+DATASETS: dict[str, DatasetSpec] = {s.path: s for s in (
+    _ds("/layout/names", ("K",), _S, "-", False, True, "marker names, layout order"),
+    _ds("/layout/neutral", ("K", 3), _F, "mm", False, True, "neutral shape, normalized head frame"),
+    _ds("/calibration/{camera}/K", (3, 3), _F, "px", False, True, "intrinsics"),
+    _ds("/calibration/{camera}/dist", ("n",), _F, "-", False, True, "OpenCV distortion coefficients"),
+    _ds("/calibration/{camera}/R", (3, 3), _F, "-", False, True, "rotation, x_cam = R x_world + t"),
+    _ds("/calibration/{camera}/t", (3,), _F, "mm", False, True, "translation; world = front camera"),
+    _ds("/units/{unit}/xyz", ("N", "K", 3), _F, "mm", True, True, "normalized head frame"),
+    _ds("/units/{unit}/raw_xyz", ("N", "K", 3), _F, "mm", True, True, "world frame, before normalization"),
+    _ds("/units/{unit}/importance", ("N",), _F, "-", False, True, "eq. 2 direction change, ends = 1"),
+    _ds("/units/{unit}/reproj_err_px", ("N", "K"), _F, "px", True, False, "NaN where not triangulated"),
+    _ds("/units/{unit}/confidence", ("N", "K"), _F, "-", True, False, "in [0, 1], NaN = unknown"),
+    _ds("/sentences/{sentence}/syllables", ("S",), _S, "-", False, False, "toneless pinyin"),
+    _ds("/sentences/{sentence}/boundaries_s", ("S+1",), _F, "s", False, False, "syllable start/end times"),
+    _ds("/sentences/{sentence}/xyz", ("N", "K", 3), _F, "mm", True, False, "normalized head frame"),
+    _ds("/sentences/{sentence}/raw_xyz", ("N", "K", 3), _F, "mm", True, False, "world frame"),
+    _ds("/sentences/{sentence}/reproj_err_px", ("N", "K"), _F, "px", True, False, "as for a unit"),
+    _ds("/sentences/{sentence}/confidence", ("N", "K"), _F, "-", True, False, "as for a unit"),
+    _ds("/face/vertices_mm", ("V", 3), _F, "mm", False, False, "neutral head mesh, canonical head frame"),
+    _ds("/face/faces", ("T", 3), "int64", "-", False, False, "triangles (vertex indices)"),
+    _ds("/phones", ("P",), "table", "-", False, True, "phone, initial, final, viseme"),
+    _ds("/visemes", ("Q",), "table", "-", False, True, "viseme, unit"),
+)}
+
+#: The compound fields of each table dataset.
+TABLE_FIELDS = {"/phones": PHONES_FIELDS, "/visemes": VISEMES_FIELDS}
+
+
+def spec(template: str) -> DatasetSpec:
+    """The spec of a dataset by its template path, e.g. ``"/units/{unit}/xyz"``."""
+    return DATASETS[template]
+
+
+def software_version() -> str:
+    """The installed workbench's version (``"unknown"`` when run from a bare source tree)."""
+    try:
+        return importlib.metadata.version("viseme-workbench")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"

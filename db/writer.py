@@ -1,0 +1,120 @@
+"""Write a :class:`db.records.Database` as a schema v1 HDF5 file (:mod:`db.schema`).
+
+The file is built under a temporary name beside the target and renamed onto it only when it is
+complete (:func:`db.atomic.atomic_path`): a crash, a full disk or a Cancel never leaves a half
+file under the final name, and an existing database is replaced only by a finished one.
+
+Storage: HDF5 1.10 file format (:data:`db.schema.LIBVER`: checksummed metadata), fixed-length
+UTF-8 strings (:func:`db.schema.str_dtype`), contiguous, uncompressed datasets by default (a
+unit is ~30 KB and reads fastest in one piece).  ``compress=True`` stores the marker arrays
+gzip-compressed in chunks (smaller files for archiving, slower to read).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from db.atomic import atomic_path
+from db.progress import Progress, silent
+from db.records import Database, Provenance, SentenceRecord, UnitRecord
+from db.schema import LIBVER, PHONES_FIELDS, SCHEMA_VERSION, VISEMES_FIELDS, str_dtype
+
+#: gzip level for ``compress=True`` (4: most of the size gain of 9 at a fraction of the time).
+GZIP_LEVEL = 4
+
+
+def _encoded(values) -> tuple[list[bytes], np.dtype]:
+    """UTF-8 bytes of ``values`` and the fixed-length string type that holds the longest."""
+    data = [str(v).encode("utf-8") for v in values]
+    return data, str_dtype(max((len(b) for b in data), default=1))
+
+
+def _strings(group: h5py.Group, name: str, values) -> None:
+    data, dt = _encoded(values)
+    group.create_dataset(name, data=np.array(data, dtype=dt))
+
+
+def _set_str(obj: h5py.HLObject, name: str, value: str) -> None:
+    data, dt = _encoded([value])
+    obj.attrs.create(name, np.array(data[0], dtype=dt))
+
+
+def _table(f: h5py.File, name: str, fields: tuple[str, ...], rows) -> None:
+    columns = [_encoded(getattr(row, field) for row in rows) for field in fields]
+    dt = np.dtype([(field, col[1]) for field, col in zip(fields, columns)])
+    f.create_dataset(name, data=np.array(list(zip(*(col[0] for col in columns))), dtype=dt))
+
+
+def _provenance(group: h5py.Group, prov: Provenance | None) -> None:
+    if prov is not None:
+        _set_str(group, "provenance", prov.to_json())
+
+
+def _tracks(group: h5py.Group, rec: UnitRecord | SentenceRecord, compress: bool) -> None:
+    opts = {"compression": "gzip", "compression_opts": GZIP_LEVEL, "shuffle": True} if compress else {}
+    group.create_dataset("xyz", data=rec.xyz_mm, dtype=np.float64, **opts)
+    group.create_dataset("raw_xyz", data=rec.raw_xyz_mm, dtype=np.float64, **opts)
+    group.create_dataset("reproj_err_px", data=rec.reproj_err_px, dtype=np.float64, **opts)
+    group.create_dataset("confidence", data=rec.confidence, dtype=np.float64, **opts)
+    _provenance(group, rec.provenance)
+
+
+def write_database(database: Database, path: str | os.PathLike, *, compress: bool = False,
+                   progress: Progress = silent) -> Path:
+    """Write ``database`` to ``path`` (replacing an existing file only once the new one is complete).
+
+    ``progress`` is called as ("writing database", units done, units total).  Returns the path.
+    """
+    target = Path(path)
+    total = len(database.units)
+    with atomic_path(target) as tmp, h5py.File(tmp, "w", libver=LIBVER, track_order=True) as f:
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        _set_str(f, "speaker", database.speaker)
+        f.attrs["fps"] = float(database.fps)
+        _set_str(f, "software_version", database.software_version)
+        _set_str(f, "created", database.created)
+        _set_str(f, "scale_normalization", database.scale_normalization)
+
+        layout = f.create_group("layout")
+        _set_str(layout, "name", database.layout_name)
+        _strings(layout, "names", database.layout_names)
+        layout.create_dataset("neutral", data=database.neutral_mm, dtype=np.float64)
+
+        calibration = f.create_group("calibration", track_order=True)
+        for name, cam in database.cameras.items():
+            g = calibration.create_group(name)
+            for key, value in (("K", cam.K), ("dist", cam.dist), ("R", cam.R), ("t", cam.t_mm)):
+                g.create_dataset(key, data=value, dtype=np.float64)
+            g.attrs["size_px"] = np.asarray(cam.size_px, dtype=np.int64)
+            g.attrs["rms_px"] = float(cam.rms_px)
+
+        units = f.create_group("units", track_order=True)
+        progress("writing database", 0, total)
+        for i, (name, unit) in enumerate(database.units.items()):
+            g = units.create_group(name)
+            for key in ("viseme", "start_class", "end_class"):
+                _set_str(g, key, getattr(unit, key))
+            _tracks(g, unit, compress)
+            g.create_dataset("importance", data=unit.importance, dtype=np.float64)
+            progress("writing database", i + 1, total)
+
+        _table(f, "phones", PHONES_FIELDS, database.phones)
+        _table(f, "visemes", VISEMES_FIELDS, database.visemes)
+
+        if database.sentences:
+            sentences = f.create_group("sentences", track_order=True)
+            for name, sent in database.sentences.items():
+                g = sentences.create_group(name)
+                _strings(g, "syllables", sent.syllables)
+                g.create_dataset("boundaries_s", data=sent.boundaries_s, dtype=np.float64)
+                _tracks(g, sent, compress)
+
+        if database.face is not None:
+            face = f.create_group("face")
+            face.create_dataset("vertices_mm", data=database.face.vertices_mm, dtype=np.float64)
+            face.create_dataset("faces", data=database.face.faces, dtype=np.int64)
+    return target

@@ -1,0 +1,159 @@
+"""The per-take steps of ``workbench build``, in order, each leaving its result
+in the working folder (:mod:`pipelines.workspace`):
+
+1. :func:`label_take`: find the markers in the first (neutral) frame of every
+   view and name them (``labels.json``);
+2. :func:`track_take`: follow them through every view (``tracks.npz``);
+3. :func:`triangulate_take`: replay the operator's edits over the tracks, then
+   triangulate to world 3D (``points.npz``).
+
+Normalization needs every take's neutral shape and runs afterwards
+(:mod:`pipelines.build`).  Each step is skipped when its stored fingerprint
+matches its inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from db.errors import InputError
+from db.layout import Layout
+from db.progress import Progress, silent
+from pipelines.cameras import CameraSet
+from pipelines.capture import Take
+from pipelines.edits import EditLog, TrackSet
+from pipelines.workspace import Workspace, fingerprint
+
+TRACKERS = ("ssd", "lk")
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Which tracker and its options (JSON-able: stored as provenance)."""
+
+    name: str = "ssd"
+    options: tuple[tuple[str, object], ...] = ()
+
+    def make(self):
+        from pipelines.tracking import LKTracker, SSDTracker
+
+        if self.name not in TRACKERS:
+            raise InputError(f"unknown tracker {self.name!r}: use one of {', '.join(TRACKERS)}")
+        cls = SSDTracker if self.name == "ssd" else LKTracker
+        return cls(**dict(self.options))
+
+    def as_dict(self) -> dict:
+        return {"tracker": self.name, **dict(self.options)}
+
+
+def take_paths(ws: Workspace, take: Take) -> dict[str, object]:
+    d = ws.take_dir(take.kind, take.name)
+    return {"dir": d, "labels": d / "labels.json", "tracks": d / "tracks.npz", "edits": d / "edits.jsonl",
+            "points": d / "points.npz", "normalized": d / "normalized.npz"}
+
+
+def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, calib_fp: str,
+               progress: Progress = silent) -> str:
+    """Detect and label the markers of the take's first frame.  Returns the step's fingerprint."""
+    from pipelines.detection import detect_markers
+    from pipelines.labeling import label_markers
+    from pipelines.video import read_frame
+
+    paths = take_paths(ws, take)
+    names = list(cameras.names)
+    fp = fingerprint([take.videos[c] for c in names], {"step": "label", "layout": layout.names}, [calib_fp])
+    if ws.up_to_date(paths["labels"], fp):
+        return fp
+    detections = {}
+    for i, cam in enumerate(names):
+        progress(f"labeling {take.name}", i, len(names) + 1)
+        detections[cam] = detect_markers(read_frame(take.videos[cam], 0))
+    labels = label_markers(detections, cameras, layout)
+    progress(f"labeling {take.name}", len(names) + 1, len(names) + 1)
+    ws.save_json(paths["labels"], fp, {
+        "cameras": names,
+        "marker_names": layout.names,
+        "uv_px": _nan_to_none(labels.uv_px),
+        "xyz_mm": _nan_to_none(labels.xyz_mm),
+        "confidence": _nan_to_none(labels.confidence),
+        "flagged": [list(f) for f in labels.flagged],
+    })
+    return fp
+
+
+def _nan_to_none(a) -> list:
+    """An array as nested lists with NaN as None (JSON has no NaN)."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.isfinite(a), a, None).tolist()
+
+
+def load_labels(ws: Workspace, take: Take) -> dict:
+    """labels.json with its arrays back as float arrays (None -> NaN)."""
+    data = ws.load_json(take_paths(ws, take)["labels"])
+    for key in ("uv_px", "xyz_mm", "confidence"):
+        data[key] = np.array(data[key], dtype=float)
+    return data
+
+
+def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: str,
+               progress: Progress = silent) -> str:
+    """Track every labelled marker through every view of the take."""
+    paths = take_paths(ws, take)
+    labels = load_labels(ws, take)
+    names = labels["cameras"]
+    fp = fingerprint([], {"step": "track", **tracker.as_dict()}, [label_fp])
+    if ws.up_to_date(paths["tracks"], fp):
+        return fp
+    impl = tracker.make()
+    uv, conf, status = [], [], []
+    for i, cam in enumerate(names):
+        def report(stage, done, total, i=i, cam=cam):
+            progress(f"tracking {take.name} ({cam})", i * max(total, 1) + done, len(names) * max(total, 1))
+
+        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report)
+        uv.append(result.uv_px)
+        conf.append(result.confidence)
+        status.append(result.status)
+    frames = min(len(u) for u in uv)
+    ws.save_arrays(paths["tracks"], fp, uv_px=np.stack([u[:frames] for u in uv]),
+                   confidence=np.stack([c[:frames] for c in conf]), status=np.stack([s[:frames] for s in status]),
+                   cameras=np.array(names), marker_names=np.array(labels["marker_names"]),
+                   settings=np.array(str(tracker.as_dict())))
+    return fp
+
+
+def load_tracks(ws: Workspace, take: Take, with_edits: bool = True) -> TrackSet:
+    """The take's 2D tracks, with the operator's edits replayed (``with_edits``)."""
+    data = ws.load_arrays(take_paths(ws, take)["tracks"])
+    tracks = TrackSet(tuple(str(c) for c in data["cameras"]), tuple(str(m) for m in data["marker_names"]),
+                      data["uv_px"].astype(float), data["confidence"].astype(float))
+    if with_edits:
+        EditLog(take_paths(ws, take)["edits"]).replay(tracks)
+    return tracks
+
+
+def edits_fingerprint(ws: Workspace, take: Take) -> str:
+    path = take_paths(ws, take)["edits"]
+    return fingerprint([path] if path.exists() else [], {"step": "edits"})
+
+
+def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,
+                     progress: Progress = silent) -> str:
+    """Triangulate the edited tracks to world 3D."""
+    from pipelines.triangulation import triangulate
+
+    paths = take_paths(ws, take)
+    fp = fingerprint([], {"step": "triangulate"}, [track_fp, edits_fingerprint(ws, take)])
+    if ws.up_to_date(paths["points"], fp):
+        return fp
+    tracks = load_tracks(ws, take)
+    order = [tracks.cameras.index(c) for c in cameras.names]
+    result = triangulate(tracks.uv_px[order], cameras, progress=progress)
+    # a point is as trustworthy as the least confident view it was made from
+    conf = np.where(result.used, tracks.confidence[order], np.inf).min(axis=0)
+    conf = np.where(np.isfinite(result.xyz_mm[..., 0]) & np.isfinite(conf), conf, 0.0)
+    ws.save_arrays(paths["points"], fp, xyz_mm=result.xyz_mm, reproj_err_px=result.reproj_err_px,
+                   used=result.used, confidence=conf)
+    return fp
