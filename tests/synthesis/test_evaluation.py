@@ -1,0 +1,103 @@
+"""The evaluation end to end on an in-memory database and sentence."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from db.records import SentenceRecord
+from synthesis.animate import synthesize
+from synthesis.coarticulation import BLENDS
+from synthesis.evaluation.experiments import REAL, fig6, fig7, table3
+from synthesis.evaluation.report import table3_markdown, table3_winners
+from synthesis.evaluation.run import run_evaluation
+from synthesis.evaluation.sentences import RealSentence, real_sentences, rebuild, sentence_timing
+from synthesis.selection import METHODS
+from tests.synthesis.test_animate import fake_database
+
+SYLLABLES = ("ni", "hao", "ma")
+BOUNDS = (0.2, 0.42, 0.66, 0.9)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """A database and a 'real' sentence that is exactly the uniform + linear synthesis at 25 fps,
+    followed by 0.2 s of neutral face."""
+    db = fake_database()
+    timing = sentence_timing(RealSentence("s1", SYLLABLES, np.array(BOUNDS), db.fps, np.zeros((1, 1, 3))))
+    anim = synthesize(db, timing, fps=db.fps, select="uniform", blend="linear")
+    xyz = np.concatenate([anim.xyz_mm, np.repeat(db.neutral_mm[None], 5, axis=0)])
+    rec = SentenceRecord("s1", SYLLABLES, np.array(BOUNDS), xyz, xyz, np.zeros(xyz.shape[:2]), np.ones(xyz.shape[:2]))
+    db = dataclasses.replace(db, sentences={"s1": rec})
+    sentences = real_sentences(db, {"s1": (SYLLABLES, BOUNDS)}, truth={"s1": xyz}, truth_fps=db.fps)
+    return db, sentences
+
+
+def test_table3_has_the_real_speaker_and_every_method_at_every_fps(setup):
+    db, sentences = setup
+    rows = table3(db, sentences, fps_list=(25.0, 15.0))
+    assert len(rows) == 2 * (1 + len(METHODS) * len(BLENDS))
+    for fps in (25.0, 15.0):
+        at = [r for r in rows if r.fps == fps]
+        assert at[0].select == REAL and at[0].rmse_mm == 0.0 and at[0].mouth_corr == pytest.approx(1.0)
+        assert {(r.select, r.blend) for r in at[1:]} == {(s, b) for s in METHODS for b in BLENDS}
+    for r in rows:
+        assert all(math.isfinite(getattr(r, k)) for k in ("rmse_mm", "rmse_truth_mm", "mouth_corr", "jerk_mm_s3"))
+    same = next(r for r in rows if (r.select, r.blend, r.fps) == ("uniform", "linear", 25.0))
+    assert same.rmse_mm == pytest.approx(0.0, abs=1e-9)  # the real sentence is this synthesis
+    assert same.score1 == pytest.approx(next(r for r in rows if r.is_real and r.fps == 25.0).score1)
+    other = next(r for r in rows if (r.select, r.blend, r.fps) == ("mdc", "linear", 25.0))
+    assert other.rmse_mm > 0.05
+    text = table3_markdown(rows)
+    assert text.count("\n") == len(rows) + 1 and "**mdc + bezier-am**" in text
+    assert any("uniform + linear with 0.00" in line for line in table3_winners(rows))
+
+
+def test_rebuild_lines_up_frames_and_scores_the_spoken_interval(setup):
+    db, sentences = setup
+    r = rebuild(db, sentences[0], 15.0, "mdc", "bezier-am")
+    assert r.synth_mm.shape == r.real_mm.shape == r.truth_mm.shape
+    np.testing.assert_allclose(r.time_s, np.arange(len(r.time_s)) / 15.0)
+    assert r.scored[r.time_s < BOUNDS[0] - 1e-9].sum() == 0 and r.scored[r.time_s >= BOUNDS[0]].all()
+
+
+def test_fig6_curves_differ_at_speed_and_overlap_when_slow(setup):
+    db, sentences = setup
+    fast, slow = fig6(db, sentences[0], fps=25.0)
+    assert fast.rate_syl_per_s == pytest.approx(3 / 0.7)
+    assert slow.rate_syl_per_s == pytest.approx(0.67)
+    assert fast.selection_difference_deg > 0.01
+    assert slow.selection_difference_deg == pytest.approx(0.0, abs=1e-12)  # no unit is shortened: nothing dropped
+    assert [c.label for c in fast.contours][0] == REAL
+
+
+def test_fig7_picks_a_transition_and_linear_is_the_gentlest_blend(setup):
+    db, sentences = setup
+    data = fig7(db, sentences, fps=15.0)
+    assert data.label in {"ni->hao", "hao->ma", "(pause)->ni", "ma->(pause)"}
+    assert set(data.max_step_mm) == set(BLENDS)
+    assert len({len(c.values) for c in data.contours}) == 1
+
+
+def test_run_evaluation_writes_the_document_and_figures(setup, tmp_path):
+    db, sentences = setup
+    result = run_evaluation(db, sentences, tmp_path, fps_list=(25.0,), command="workbench evaluate X Y")
+    text = (tmp_path / "evaluation.md").read_text()
+    assert text.startswith("# Evaluation") and "`workbench evaluate X Y`" in text
+    assert (tmp_path / "images" / "eval_fig6.png").stat().st_size > 1000
+    assert (tmp_path / "images" / "eval_fig7.png").read_bytes()[:4] == b"\x89PNG"
+    assert len(result.table3) == 1 + len(METHODS) * len(BLENDS)
+    with pytest.raises(InputError, match="no sentences"):
+        run_evaluation(db, [], tmp_path)
+
+
+def test_a_sentence_missing_from_the_database_names_the_fix(setup):
+    db, _ = setup
+    with pytest.raises(InputError, match="workbench build"):
+        real_sentences(db, {"other": (SYLLABLES, BOUNDS)})
+    with pytest.raises(InputError, match="sentence.toml"):
+        real_sentences(db, {})
