@@ -1,0 +1,60 @@
+"""``workbench sample``: render a synthetic speaker's capture folder with exact truth.
+
+    workbench sample OUT_DIR [--units LIST|all] [--sentences N] [--seed N] [--size 640x480]
+                     [--fps 25] [--preset sample] [--force] [--jobs N]
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from db.errors import InputError
+from pipelines.synthetic.generate import SampleRequest, generate_capture, resolve_units
+from pipelines.synthetic.presets import PRESETS, get_preset
+from pipelines.synthetic.rig import parse_size
+from workbench.progress_cli import TqdmProgress
+
+NAME = "sample"
+HELP = "render a synthetic three-camera capture (units, sentences, calibration) with truth.h5"
+DESCRIPTION = ("Render a synthetic speaker with the paper56 markers through a calibrated three-camera rig: "
+               "calibration/, units/<syllable>/, sentences/<name>/ videos, capture.toml, truth.h5 (exact "
+               "ground truth, docs/truth.md) and face_mesh.ply.  The same seed gives the same bytes.")
+
+
+def register(parser) -> None:
+    parser.add_argument("out_dir", metavar="OUT_DIR", help="the capture folder to write")
+    parser.add_argument("--units", default=None, metavar="LIST|all",
+                        help="comma-separated syllables to record, or 'all' for the 105 units of the default "
+                             "grouping (default: the preset's units)")
+    parser.add_argument("--sentences", type=int, default=None, metavar="N",
+                        help="continuous-speech sentences to record (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (default: the preset's)")
+    parser.add_argument("--size", default="640x480", metavar="WxH", help="image size (default 640x480)")
+    parser.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
+    parser.add_argument("--preset", default="sample", choices=sorted(PRESETS), help="named defaults")
+    parser.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists and is not empty")
+    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    preset = get_preset(args.preset)
+    size = parse_size(args.size)
+    if not args.fps > 0:
+        raise InputError(f"bad --fps {args.fps}: the frame rate must be positive (e.g. 25)")
+    if args.sentences is not None and args.sentences < 0:
+        raise InputError(f"bad --sentences {args.sentences}: give 0 or more")
+    if args.jobs < 1:
+        raise InputError(f"bad --jobs {args.jobs}: give 1 or more worker processes")
+    request = SampleRequest(
+        out_dir=Path(args.out_dir), units=resolve_units(args.units, preset),
+        sentences=preset.sentences if args.sentences is None else args.sentences,
+        seed=preset.seed if args.seed is None else args.seed, size_px=size, fps=float(args.fps), preset=preset,
+        jobs=args.jobs, force=args.force)
+    progress = TqdmProgress(disable=args.quiet)
+    try:
+        out = generate_capture(request, progress=progress)
+    finally:
+        progress.close()
+    print(f"wrote {out}: {len(request.units)} units, {request.sentences} sentences, calibration, truth.h5")
+    return 0
