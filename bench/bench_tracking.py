@@ -1,0 +1,138 @@
+"""2D tracking benchmark: accuracy against truth and throughput against decoding alone.
+
+    .venv/bin/python bench/bench_tracking.py                 # synthetic blob video (56 markers)
+    .venv/bin/python bench/bench_tracking.py sample_videos   # a capture folder with truth.h5 beside it
+
+For every tracker (SSD paper mode = eq. 1, SSD production, OpenCV LK): the 2D error against truth
+(median and 95th percentile over every frame and marker the truth says is visible, px; NaN outputs
+are counted as "not reported" separately, never as zero error), identity swaps (a reported position
+closer to another marker's truth than to its own, by more than a px), and throughput (frames/s
+including decoding), with its ratio to decode-only throughput on the same video (the issue's target:
+at least 0.5).  Start positions are the truth at the first frame, so only tracking is measured.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipelines.tracking import LKTracker, SSDTracker  # noqa: E402
+from pipelines.video import iter_frames  # noqa: E402
+
+TRACKERS = {
+    "ssd paper (eq. 1)": lambda: SSDTracker(mode="paper"),
+    "ssd production": lambda: SSDTracker(),
+    "lk (OpenCV)": lambda: LKTracker(),
+}
+
+
+#: Timings are the best of this many runs (the machine is shared: the best run is the least disturbed).
+REPEATS = 3
+
+
+def decode_fps(path: Path, repeats: int = REPEATS) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        n = sum(1 for _ in iter_frames(path))
+        best = min(best, time.perf_counter() - t0)
+    return n / best
+
+
+def score(uv: np.ndarray, truth: np.ndarray, visible: np.ndarray) -> dict[str, float]:
+    """Errors over visible truth: uv, truth (F, K, 2), visible (F, K)."""
+    err = np.linalg.norm(uv - truth, axis=-1)
+    reported = visible & np.isfinite(err)
+    e = err[reported]
+    d_other = np.linalg.norm(uv[:, :, None] - truth[:, None], axis=-1)  # (F, K, K)
+    k = truth.shape[1]
+    d_other[:, np.arange(k), np.arange(k)] = np.inf
+    swapped = reported & (np.nanmin(np.where(visible[:, None], d_other, np.inf), axis=2) + 1.0 < err)
+    return {"median": float(np.median(e)) if len(e) else np.nan,
+            "p95": float(np.percentile(e, 95)) if len(e) else np.nan,
+            "reported": float(reported.sum() / max(visible.sum(), 1)),
+            "swaps": int(swapped.sum())}
+
+
+def run(videos: list[tuple[Path, np.ndarray, np.ndarray]]) -> None:
+    """``videos``: (path, truth uv (F, K, 2), visible (F, K)) each."""
+    dec = [decode_fps(p) for p, _, _ in videos]
+    frames = [len(t) for _, t, _ in videos]
+    print(f"{len(videos)} video(s), {sum(frames)} frames; decode only: "
+          f"{sum(frames) / sum(f / d for f, d in zip(frames, dec)):.0f} frames/s")
+    print(f"{'tracker':22s} {'median px':>9s} {'p95 px':>8s} {'reported':>8s} {'swaps':>6s} "
+          f"{'frames/s':>9s} {'vs decode':>9s}")
+    for name, make in TRACKERS.items():
+        tracker = make()
+        seconds, res = 0.0, []
+        for path, truth, visible in videos:
+            start = np.where(visible[0, :, None], truth[0], np.nan)
+            best = np.inf
+            for _ in range(REPEATS):
+                t0 = time.perf_counter()
+                track = tracker.track(path, start)
+                best = min(best, time.perf_counter() - t0)
+            seconds += best
+            n = min(len(track.uv_px), len(truth))
+            res.append(score(track.uv_px[:n], truth[:n], visible[:n] & np.isfinite(start[:, 0])[None]))
+        med = np.nanmedian([r["median"] for r in res])
+        p95 = np.nanmedian([r["p95"] for r in res])
+        rep = np.mean([r["reported"] for r in res])
+        swaps = sum(r["swaps"] for r in res)
+        fps = sum(frames) / seconds
+        ratio = fps / (sum(frames) / sum(f / d for f, d in zip(frames, dec)))
+        print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {ratio:9.2f}")
+
+
+def blob_videos(folder: Path) -> list[tuple[Path, np.ndarray, np.ndarray]]:
+    from tests.pipelines.blobvideo import close_pass_scene, occlusion_scene, wandering_scene, write_blob_video
+
+    out = []
+    scene = wandering_scene(250, grid=(8, 7), spacing_px=40.0, amplitude_px=8.0, size_px=(640, 480), seed=3)
+    out.append((write_blob_video(folder / "wander.mp4", scene, noise_std=2.0), scene.uv_px, scene.visible))
+    occ = occlusion_scene(80, hidden=(20, 40))
+    out.append((write_blob_video(folder / "occlusion.mp4", occ, noise_std=2.0), occ.uv_px, occ.visible))
+    cp = close_pass_scene(60, min_gap_px=5.0)
+    out.append((write_blob_video(folder / "close_pass.mp4", cp, noise_std=2.0), cp.uv_px, cp.visible))
+    return out
+
+
+def capture_videos(capture: Path, max_units: int = 8) -> list[tuple[Path, np.ndarray, np.ndarray]]:
+    import h5py
+
+    truth_path = capture / "truth.h5"
+    if not truth_path.is_file():
+        sys.exit(f"error: {truth_path} not found: give a capture folder written by `workbench sample`")
+    out = []
+    with h5py.File(truth_path, "r") as h5:
+        cams = [c.decode() if isinstance(c, bytes) else str(c) for c in h5.attrs["cameras"]]
+        for unit in sorted(h5["units"])[:max_units]:
+            uv = h5[f"units/{unit}/uv_px"][()]
+            vis = h5[f"units/{unit}/visible"][()]
+            for c, cam in enumerate(cams):
+                out.append((capture / "units" / unit / f"{cam}.mp4", uv[c], vis[c]))
+    return out
+
+
+def main() -> None:
+    if len(sys.argv) > 1:
+        run(capture_videos(Path(sys.argv[1])))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        videos = blob_videos(Path(tmp))
+        for (path, _, _), what in zip(videos, ("56 wandering markers 640x480, 250 frames",
+                                               "occlusion (12 markers, one hidden 20 frames)",
+                                               "close pass (two markers 5 px apart)")):
+            print(f"\n== {what}")
+            run([(path, *videos[[v[0] for v in videos].index(path)][1:])])
+
+
+if __name__ == "__main__":
+    main()

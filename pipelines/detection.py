@@ -1,0 +1,236 @@
+"""Find the dark markers in one gray frame, with sub-pixel centres.
+
+Method (vectorized over candidates):
+
+1. Darkness: the local background is the image closed (grey dilation then erosion) with a disc larger
+   than any marker, so dark features smaller than it are filled; ``dark = background - image``
+   (black top-hat).  Large dark regions (an open mouth, eye sockets, hair) are mostly background and
+   give little darkness; smooth shading gives none.
+2. Candidates: local maxima of the (lightly smoothed) darkness above ``max(min_contrast, NOISE_SIGMAS *
+   robust noise)``, at least a minimum diameter apart.  Each is measured in its own patch, so markers
+   joined by a dark line (the closed lips) stay separate.
+3. Per candidate, with ``p`` its peak darkness: the area at ``SHAPE_LEVEL * p`` connected to the peak
+   (equivalent diameter, axis ratio of its second moments), and the fraction of a ring just outside it
+   that is still dark (``RING_LEVEL * p``): a marker is an island, a nostril slit or the lip line is not.
+4. Filters: diameter in ``[min_diameter_px, max_diameter_px]``, axis ratio >= ``MIN_AXIS_RATIO``, dark
+   ring fraction <= ``MAX_RING_FRACTION``.
+5. Consensus (``consensus=True``): the markers are many and alike.  When the candidates' contrasts
+   split into two clear classes (Otsu on log contrast, class means ``CONTRAST_SPLIT`` apart), the
+   faint class (skin texture, shadow spots) is dropped; then a candidate whose diameter is far from
+   the median's (a nostril, a pupil) is dropped.
+6. Centre: the darkness-weighted centroid with weights ``dark - CENTROID_LEVEL * p`` (zero at the
+   blob's edge, so the edge is symmetric and the centre unbiased for a disc) within the blob's reach.
+
+Pixels follow OpenCV: (u, v), pixel centres at integers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from db.errors import InputError
+
+#: Default marker size range, px (equivalent diameter at SHAPE_LEVEL darkness).
+DEFAULT_MIN_DIAMETER_PX = 2.5
+DEFAULT_MAX_DIAMETER_PX = 14.0
+#: Least peak darkness of a marker, grey levels (black marker on skin: ~100).
+DEFAULT_MIN_CONTRAST = 25.0
+#: Threshold: at least this many robust standard deviations of the darkness image.
+NOISE_SIGMAS = 6.0
+#: Fractions of a candidate's peak darkness: its shape and size are measured at SHAPE_LEVEL, its ring
+#: at RING_LEVEL, its centroid weights start at CENTROID_LEVEL.
+SHAPE_LEVEL = 0.7
+RING_LEVEL = 0.7
+CENTROID_LEVEL = 0.4
+#: Least minor/major axis ratio (1 = circle); a disc seen at 70 degrees has 0.34, a marker on the lip
+#: line measures ~0.35 (the line's darkness joins it).
+MIN_AXIS_RATIO = 0.3
+#: Most of the surrounding ring (at 1.5 radii + 1 px) that may be dark: a marker is an island.
+MAX_RING_FRACTION = 0.3
+#: Consensus: at least CONSENSUS_MIN candidates; two contrast classes are split when their geometric
+#: means differ by CONTRAST_SPLIT times; diameters within SIZE_RANGE times the median (the inner-lip
+#: markers are smaller and foreshortened; nostrils and pupils are larger).
+CONSENSUS_MIN = 5
+CONTRAST_SPLIT = 1.8
+SIZE_RANGE = (0.5, 1.35)
+#: Two candidates whose centres are closer than this fraction of a diameter are one blob.
+SAME_BLOB_FRACTION = 0.6
+#: The closing disc is this much larger than the largest marker.
+BACKGROUND_SCALE = 1.6
+
+
+@dataclass
+class Detections:
+    """Markers found in one frame, best first.
+
+    - ``uv_px (M, 2)``: sub-pixel centres, full-frame pixels.
+    - ``diameter_px (M,)``: equivalent diameter of the area at ``SHAPE_LEVEL`` of the peak darkness
+      (a little under the printed disc's diameter in a blurred image).
+    - ``contrast (M,)``: peak darkness, grey levels below the local background.
+    - ``score (M,)`` in [0, 1]: how marker-like (roundness x contrast over threshold).
+    """
+
+    uv_px: np.ndarray
+    diameter_px: np.ndarray
+    contrast: np.ndarray
+    score: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.uv_px)
+
+    @classmethod
+    def empty(cls) -> Detections:
+        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
+
+    def subset(self, index: np.ndarray) -> Detections:
+        return Detections(self.uv_px[index], self.diameter_px[index], self.contrast[index], self.score[index])
+
+
+def _disc(diameter_px: float) -> np.ndarray:
+    n = int(np.ceil(diameter_px)) | 1
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
+
+
+def darkness_image(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
+    """(H, W) float32 black top-hat: how much darker than its closed background each pixel is."""
+    g = gray.astype(np.float32)
+    background = cv2.morphologyEx(g, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
+    return background - g
+
+
+def _check(gray: np.ndarray, min_d: float, max_d: float, roi) -> tuple[int, int, int, int]:
+    if not isinstance(gray, np.ndarray) or gray.ndim != 2 or gray.dtype != np.uint8:
+        raise InputError("marker detection needs a gray (H, W) uint8 frame: convert the video frame to gray first")
+    if not 0 < min_d < max_d:
+        raise InputError(f"marker diameter range {min_d}..{max_d} px is empty: give 0 < min < max")
+    h, w = gray.shape
+    if roi is None:
+        return 0, 0, w, h
+    x, y, rw, rh = (int(v) for v in roi)
+    x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + rw, w), min(y + rh, h)
+    if x1 - x0 < 2 * max_d or y1 - y0 < 2 * max_d:
+        raise InputError(f"region of interest {roi} is outside the {w}x{h} frame or smaller than two markers: "
+                         "draw a larger region around the face")
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMETER_PX,
+                   max_diameter_px: float = DEFAULT_MAX_DIAMETER_PX, roi: tuple[int, int, int, int] | None = None,
+                   min_contrast: float = DEFAULT_MIN_CONTRAST, consensus: bool = True) -> Detections:
+    """Dark round markers in ``gray (H, W) uint8``, optionally only inside ``roi = (x, y, w, h)`` px.
+    See the module docstring for the method; results are sorted by score, best first."""
+    x0, y0, rw, rh = _check(gray, min_diameter_px, max_diameter_px, roi)
+    half = int(np.ceil(max_diameter_px * 0.75)) + 2  # patch half width: the ring at 1.5 radii fits
+    pad = int(np.ceil(BACKGROUND_SCALE * max_diameter_px)) + 2
+    px0, py0 = max(x0 - pad, 0), max(y0 - pad, 0)
+    px1, py1 = min(x0 + rw + pad, gray.shape[1]), min(y0 + rh + pad, gray.shape[0])
+    dark = darkness_image(gray[py0:py1, px0:px1], max_diameter_px)
+    inner = dark[y0 - py0:y0 - py0 + rh, x0 - px0:x0 - px0 + rw]
+    mad = np.median(np.abs(inner - np.median(inner)))
+    thr = max(min_contrast, NOISE_SIGMAS * 1.4826 * mad)
+    smooth = cv2.GaussianBlur(dark, (0, 0), 0.8)
+    peaks = (smooth >= cv2.dilate(smooth, _disc(max(min_diameter_px, 3.0)))) & (dark > thr)
+    peaks[:y0 - py0] = peaks[y0 - py0 + rh:] = False
+    peaks[:, :x0 - px0] = peaks[:, x0 - px0 + rw:] = False
+    ys, xs = np.nonzero(peaks)
+    if len(ys) == 0:
+        return Detections.empty()
+    padded = cv2.copyMakeBorder(dark, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0)
+    win = np.lib.stride_tricks.sliding_window_view(padded, (2 * half + 1, 2 * half + 1))
+    patch = win[ys, xs].astype(np.float64)  # (N, P, P) centred on each peak
+    m = _measure(patch, half, max_diameter_px)
+    h, w = gray.shape
+    edge = np.minimum.reduce([xs + px0, ys + py0, w - 1 - xs - px0, h - 1 - ys - py0])
+    keep = edge >= m["diameter"] / 2 + 1  # a blob cut by the frame border is not measurable
+    keep &= (m["diameter"] >= min_diameter_px) & (m["diameter"] <= max_diameter_px)
+    keep &= (m["ratio"] >= MIN_AXIS_RATIO) & (m["ring"] <= MAX_RING_FRACTION)
+    idx = np.flatnonzero(keep)
+    if consensus and len(idx) >= CONSENSUS_MIN:
+        idx = idx[_strong_class(m["peak"][idx])]
+        med_d = np.median(m["diameter"][idx])
+        rel = m["diameter"][idx] / med_d
+        idx = idx[(rel >= SIZE_RANGE[0]) & (rel <= SIZE_RANGE[1])]
+    score = m["ratio"][idx] * (1.0 - m["ring"][idx]) * (m["peak"][idx] - thr) / m["peak"][idx]
+    order = np.argsort(-score, kind="stable")
+    idx, score = idx[order], score[order]
+    uv = np.stack([xs[idx] + m["du"][idx] + px0, ys[idx] + m["dv"][idx] + py0], axis=1).astype(np.float64)
+    first = _one_per_blob(uv, m["diameter"][idx])
+    return Detections(uv[first], m["diameter"][idx][first], m["peak"][idx][first], np.clip(score[first], 0.0, 1.0))
+
+
+def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:
+    """Indices of the detections to keep, best first: a later one whose centre lies within
+    ``SAME_BLOB_FRACTION`` of a diameter of a kept one is the same blob (two maxima on one marker)."""
+    keep: list[int] = []
+    for i in range(len(uv)):
+        if not keep or np.min(np.linalg.norm(uv[keep] - uv[i], axis=1)) >= SAME_BLOB_FRACTION * diameter[i]:
+            keep.append(i)
+    return np.array(keep, int)
+
+
+def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, np.ndarray]:
+    """Shape, size, ring and sub-pixel offset of the blob at the centre of each darkness patch
+    (N, P, P).  The blob is the pixels at ``SHAPE_LEVEL`` of the peak, grown from the centre (8-connected,
+    within ``max_diameter_px / 2 + 1``)."""
+    d = np.arange(-half, half + 1, dtype=np.float64)
+    dx, dy = np.meshgrid(d, d)
+    dist = np.hypot(dx, dy)
+    peak = patch[:, half - 1:half + 2, half - 1:half + 2].max(axis=(1, 2))
+    reach = dist <= max_diameter_px / 2 + 1
+    level = patch >= SHAPE_LEVEL * peak[:, None, None]
+    blob = np.zeros_like(level)
+    blob[:, half, half] = True
+    for _ in range(int(np.ceil(max_diameter_px / 2)) + 1):  # grow from the centre inside `level`
+        grown = _dilate3(blob) & level & reach
+        if (grown == blob).all():
+            break
+        blob = grown
+    area = blob.sum(axis=(1, 2)).astype(np.float64)
+    n = np.maximum(area, 1.0)
+    mx, my = (blob * dx).sum(axis=(1, 2)) / n, (blob * dy).sum(axis=(1, 2)) / n
+    sxx = (blob * dx**2).sum(axis=(1, 2)) / n - mx**2 + 1 / 12
+    syy = (blob * dy**2).sum(axis=(1, 2)) / n - my**2 + 1 / 12
+    sxy = (blob * dx * dy).sum(axis=(1, 2)) / n - mx * my
+    tr, det = sxx + syy, sxx * syy - sxy**2
+    disc = np.sqrt(np.maximum(tr**2 / 4 - det, 0))
+    ratio = np.sqrt(np.maximum(tr / 2 - disc, 0) / np.maximum(tr / 2 + disc, 1e-12))
+    diameter = 2.0 * np.sqrt(area / np.pi)
+    r_out = np.minimum(0.75 * diameter + 1.0, half - 0.5)[:, None, None]
+    ring = np.abs(dist[None] - r_out) <= 0.5
+    dark_ring = ((patch >= RING_LEVEL * peak[:, None, None]) & ring).sum(axis=(1, 2))
+    ring_frac = dark_ring / np.maximum(ring.sum(axis=(1, 2)), 1)
+    near = dist[None] <= (diameter / 2 + 1.5)[:, None, None]  # the blob's reach for the centroid
+    wgt = np.clip(patch - CENTROID_LEVEL * peak[:, None, None], 0, None) * near * _dilate3(blob)
+    sw = np.maximum(wgt.sum(axis=(1, 2)), 1e-12)
+    return {"peak": peak, "diameter": diameter, "ratio": ratio, "ring": ring_frac,
+            "du": (wgt * dx).sum(axis=(1, 2)) / sw, "dv": (wgt * dy).sum(axis=(1, 2)) / sw}
+
+
+def _dilate3(mask: np.ndarray) -> np.ndarray:
+    """3 x 3 binary dilation of each (P, P) plane of ``mask (N, P, P)``."""
+    p = np.pad(mask, ((0, 0), (1, 1), (1, 1)))
+    h, w = mask.shape[1:]
+    out = np.zeros_like(mask)
+    for i in range(3):
+        for j in range(3):
+            out |= p[:, i:i + h, j:j + w]
+    return out
+
+
+def _strong_class(contrast: np.ndarray) -> np.ndarray:
+    """(N,) bool: the candidates in the high class of a clear two-class split of log contrast (Otsu),
+    all True when there is no clear split."""
+    x = np.log(np.maximum(contrast, 1e-6))
+    order = np.sort(x)
+    best, cut = -1.0, None
+    for i in range(1, len(order)):
+        a, b = order[:i], order[i:]
+        between = len(a) * len(b) * (a.mean() - b.mean()) ** 2
+        if between > best:
+            best, cut = between, (a.mean(), b.mean(), order[i])
+    if cut is None or np.exp(cut[1] - cut[0]) < CONTRAST_SPLIT:
+        return np.ones(len(x), bool)
+    return x >= cut[2]

@@ -1,0 +1,187 @@
+"""Labeling, step 3: names per view, final triangulation, confidence and flags (see the package doc)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from db.layout import Layout
+from db.progress import Progress, silent
+from pipelines.cameras import CameraSet
+from pipelines.detection import Detections
+from pipelines.labeling.register import HEAD_CENTRE_MM, VISIBLE_COS, register
+from pipelines.labeling.views import ASSIGN_GATE_MM, Views, find_candidates, hungarian
+from pipelines.triangulation import triangulate
+
+#: A candidate's cost also counts its mean reprojection error, at this many mm per px.
+REPROJ_COST_MM_PER_PX = 1.0
+#: Assignment gate for the sparse face points, which the layout places less exactly (mm).
+FACE_ASSIGN_GATE_MM = 10.0
+#: Two-view candidates cost this much more than candidates seen in more views (mm).
+FEWER_VIEWS_PENALTY_MM = 1.0
+#: A marker's per-view detection lies within this of its prediction (px): from its assigned candidate /
+#: from the fitted layout alone / a face point from the fitted layout.
+VIEW_GATE_PX = 1.5
+VIEW_GATE_TEMPLATE_PX = 5.0
+FACE_VIEW_GATE_PX = 15.0
+#: A template-only prediction takes a detection only if the next detection is this many times farther.
+VIEW_RATIO = 2.0
+#: Candidates closer than this to a marker's final position are the same blob, not rivals (mm).
+SAME_POINT_MM = 1.0
+#: Final triangulation: a view farther than this from the others' point is dropped (px).
+TRIANGULATION_OUTLIER_PX = 1.5
+#: Confidence terms: full margin when the next candidate costs MARGIN_FULL_MM more than the chosen
+#: one; residual and reprojection terms ``1 - (x / max)^2``, the residual's max being
+#: RESIDUAL_SPREAD times the median residual of the assigned markers of its group (at least
+#: RESIDUAL_MIN_MM): a marker is judged against how well the layout fits this speaker there.
+MARGIN_FULL_MM = 1.0
+RESIDUAL_SPREAD = 4.0
+RESIDUAL_MIN_MM = 1.5
+REPROJ_MAX_PX = 1.2
+ONE_VIEW_FACTOR = 0.5
+#: Factor for a marker named from the fitted layout alone (no multi-view candidate confirmed it).
+TEMPLATE_ONLY_FACTOR = 0.6
+#: Markers below this confidence are flagged for the operator; below REJECT_CONFIDENCE the label is
+#: dropped (NaN, flagged): a likely wrong name is worse than none.
+FLAG_CONFIDENCE = 0.5
+REJECT_CONFIDENCE = 0.2
+STAGE = "labeling markers"
+
+
+@dataclass
+class Labels:
+    """Named markers of one take's first frame.
+
+    - ``uv_px (C, K, 2)``: each marker's detection in each view (camera order of the CameraSet), NaN
+      where the marker is not found in that view.
+    - ``xyz_mm (K, 3)``: world (front camera frame) position, NaN unless seen in two views or more.
+    - ``confidence (K,)`` in [0, 1].
+    - ``flagged``: ``(marker name, reason)`` for every marker the operator should check.
+    """
+
+    uv_px: np.ndarray
+    xyz_mm: np.ndarray
+    confidence: np.ndarray
+    flagged: list[tuple[str, str]] = field(default_factory=list)
+
+
+def label_markers(detections: dict[str, Detections], cameras: CameraSet, layout: Layout,
+                  progress: Progress = silent) -> Labels:
+    """Name the detections of every view (``detections[camera name]``) as the layout's markers.
+    See the module docstring.  Returns :class:`Labels` (camera order = ``cameras``)."""
+    v = Views(detections, cameras)
+    n_cam, k = len(v.cams), len(layout)
+    names = layout.names
+    uv = np.full((n_cam, k, 2), np.nan)
+    progress(STAGE, 0, 4)
+    cand = find_candidates(v)
+    progress(STAGE, 1, 4)
+    if len(cand) < 4:
+        flags = [(n, "not found: fewer than 4 markers seen in two views") for n in names]
+        return Labels(uv, np.full((k, 3), np.nan), np.zeros(k), flags)
+    xyz_c = v.triangulate(cand)
+    template = layout.neutral_mm
+    fitted, linear = register(v, template, layout.group_mask("face"), xyz_c)
+    penalty = FEWER_VIEWS_PENALTY_MM * ((cand >= 0).sum(axis=1) < n_cam)
+    penalty = penalty + REPROJ_COST_MM_PER_PX * np.nanmean(v.reproj(xyz_c, cand), axis=1)
+    face = layout.group_mask("face")  # sparse points the layout places less exactly: wider gates
+    assign = hungarian(fitted, xyz_c, penalty, gate=np.where(face, FACE_ASSIGN_GATE_MM, ASSIGN_GATE_MM))
+    progress(STAGE, 2, 4)
+    pred = np.where((assign >= 0)[:, None], xyz_c[np.maximum(assign, 0)], fitted)
+    normals = (template - HEAD_CENTRE_MM) @ linear.T
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    for c, cam in enumerate(v.cams):
+        to_cam = cam.centre_mm - pred
+        faces = (normals * to_cam).sum(axis=1) / np.linalg.norm(to_cam, axis=1) > VISIBLE_COS
+        proj = np.where(faces[:, None], cam.project(pred), np.nan)
+        gate = np.where(assign >= 0, VIEW_GATE_PX, np.where(face, FACE_VIEW_GATE_PX, VIEW_GATE_TEMPLATE_PX))
+        if not len(v.uv[c]):
+            continue
+        pick = hungarian(proj, v.uv[c], np.zeros(len(v.uv[c])), gate=gate)
+        d1 = np.linalg.norm(proj - v.uv[c][np.maximum(pick, 0)], axis=1)
+        d2 = v.trees[c].query(np.nan_to_num(proj, nan=-1e6), k=2)[0][:, -1] if len(v.uv[c]) > 1 else np.inf
+        unsure = (assign < 0) & (d2 < VIEW_RATIO * d1)  # template-only prediction between two blobs
+        pick[(pick >= 0) & ((d1 > gate) | unsure)] = -1
+        pick[(pick >= 0) & v.crowded[c][np.maximum(pick, 0)]] = -1  # two blobs too close to tell apart
+        uv[c, pick >= 0] = v.uv[c][pick[pick >= 0]]
+    progress(STAGE, 3, 4)
+    return _finish(v, uv, fitted, xyz_c, cand, penalty, assign, layout, progress)
+
+
+def _finish(v: Views, uv: np.ndarray, fitted: np.ndarray, xyz_c: np.ndarray, cand: np.ndarray,
+            penalty: np.ndarray, assign: np.ndarray, layout: Layout, progress: Progress) -> Labels:
+    """Triangulate the named detections; confidence and flags."""
+    names, groups = layout.names, np.array([mk.group for mk in layout.markers])
+    n_cam, k = uv.shape[:2]
+    det = -np.ones((k, n_cam), int)  # detection index per marker and view
+    for c, seen in enumerate(np.isfinite(uv).all(axis=-1)):
+        det[seen, c] = v.trees[c].query(uv[c][seen])[1] if seen.any() else -1
+    tri = triangulate(uv[:, None], v.camera_set, outlier_px=TRIANGULATION_OUTLIER_PX)
+    xyz, used = tri.xyz_mm[0], tri.used[:, 0]
+    dropped = (det.T >= 0) & ~used & np.isfinite(xyz).all(axis=1)[None]  # a view that disagrees
+    uv[dropped] = np.nan
+    det[dropped.T] = -1
+    worst = np.nanmax(np.where(used, tri.per_view_err_px[:, 0], -np.inf), axis=0)
+    nviews = (det >= 0).sum(axis=1)
+    res = np.linalg.norm(xyz - fitted, axis=1)  # NaN without 3D
+    # margin: the chosen candidate's cost against the next best candidate that is not part of it
+    cost = np.linalg.norm(fitted[:, None] - xyz_c[None], axis=-1) + penalty[None]
+    chosen = np.where(assign >= 0, cost[np.arange(k), np.maximum(assign, 0)], res)
+    mine = det[:, None, :]  # (K, 1, C) this marker's detections
+    part = ((cand[None] == mine) | (cand[None] < 0)).all(axis=-1)  # (K, N): uses only its detections
+    variant = np.linalg.norm(xyz[:, None] - xyz_c[None], axis=-1) < SAME_POINT_MM  # the same blob, re-paired
+    rival = np.full(k, np.inf)  # the other way round: another marker that fits the chosen blob almost as well
+    for m in np.flatnonzero(assign >= 0):
+        rival[m] = np.delete(cost[:, assign[m]], m).min() if k > 1 else np.inf
+    cost[part | variant] = np.inf
+    second = np.minimum(cost.min(axis=1), rival)
+    margin = _ramp(second - chosen, 0.0, MARGIN_FULL_MM)
+    res_max = np.full(k, RESIDUAL_MIN_MM)  # per group: the layout fits sparse face points less well
+    for g in np.unique(groups):
+        ref = (groups == g) & (assign >= 0) & np.isfinite(res)
+        if ref.any():
+            res_max[groups == g] = max(RESIDUAL_SPREAD * np.median(res[ref]), RESIDUAL_MIN_MM)
+    conf = margin * _falloff(res, res_max) * _falloff(worst, REPROJ_MAX_PX)
+    conf = np.where(nviews >= 2, np.nan_to_num(conf), 0.0) * np.where(assign >= 0, 1.0, TEMPLATE_ONLY_FACTOR)
+    one = np.flatnonzero(nviews == 1)
+    for m in one:  # 2D margin in its only view
+        c = int(np.flatnonzero(det[m] >= 0)[0])
+        d2 = np.sort(np.linalg.norm(v.uv[c] - uv[c, m], axis=1))
+        nxt = d2[1] if len(d2) > 1 else np.inf
+        conf[m] = ONE_VIEW_FACTOR * _ramp(np.array(nxt / VIEW_GATE_TEMPLATE_PX), 1.0, VIEW_RATIO)
+    flagged: list[tuple[str, str]] = []
+    for m, name in enumerate(names):
+        if nviews[m] == 0:
+            flagged.append((name, "not found in any view: place it by hand"))
+            continue
+        if conf[m] >= FLAG_CONFIDENCE and nviews[m] >= 2:
+            continue
+        if nviews[m] == 1:
+            why = "seen in one view only (no 3D position)"
+        elif not np.isfinite(xyz[m]).all():
+            why = "its views disagree (no consistent 3D position)"
+        elif margin[m] < 0.5:
+            why = f"ambiguous: another blob or marker fits only {second[m] - chosen[m]:.1f} mm worse"
+        elif res[m] > 0.5 * res_max[m]:
+            why = f"{res[m]:.1f} mm from where the fitted layout puts it"
+        elif worst[m] > 0.5 * REPROJ_MAX_PX:
+            why = f"reprojection error {worst[m]:.1f} px"
+        else:
+            why = "named from the layout alone (no multi-view match)"
+        if conf[m] < REJECT_CONFIDENCE:
+            flagged.append((name, f"not labelled (confidence {conf[m]:.2f}): {why}; place it by hand"))
+            uv[:, m], xyz[m], conf[m] = np.nan, np.nan, 0.0
+        else:
+            flagged.append((name, f"low confidence {conf[m]:.2f}: {why}; check it"))
+    progress(STAGE, 4, 4)
+    return Labels(uv, xyz, conf, flagged)
+
+
+def _ramp(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.clip((np.asarray(x, float) - lo) / (hi - lo), 0.0, 1.0)
+
+
+def _falloff(x: np.ndarray, x_max: float) -> np.ndarray:
+    """``1 - (x / x_max)^2`` clipped to [0, 1]; NaN stays NaN."""
+    return np.clip(1.0 - (np.asarray(x, float) / x_max) ** 2, 0.0, 1.0)

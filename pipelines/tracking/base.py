@@ -1,0 +1,157 @@
+"""The common interface of the 2D marker trackers: the :class:`Track2D` record, the status codes,
+the :class:`Tracker` protocol, and the frame streaming every tracker shares (forward from a start
+frame, or backward for a re-track from an operator's fix).
+
+Frame ranges follow Python's ``range(start_frame, stop_frame, direction)``: ``stop_frame`` is not
+tracked; ``None`` means to the end of the video (forward) or down to frame 0 (backward).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from enum import IntEnum
+from itertools import islice
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from db.errors import InputError
+from db.progress import Progress, silent
+from pipelines.video import iter_frames, probe_video
+
+#: Frames decoded per seek when tracking backward (memory: this many frames at once, not the video).
+BACKWARD_CHUNK_FRAMES = 32
+
+
+class TrackStatus(IntEnum):
+    """Per marker, per frame: how its position was obtained (``Track2D.status`` codes)."""
+
+    NONE = 0  # not tracked: no start position was given, or the frame is outside the tracked range
+    SEED = 1  # the given start position (start frame)
+    TRACKED = 2  # followed from the previous frame
+    REACQUIRED = 3  # found again near its prediction after being occluded, lost or in conflict
+    OCCLUDED = 4  # no marker-like blob at the prediction (hidden); uv is NaN
+    LOST = 5  # the match was rejected (poor fit, left the image); uv is NaN
+    CONFLICT = 6  # another track claimed the same blob and matched it better; uv is NaN
+
+
+#: Statuses whose uv is a measurement.
+SEEN_STATUSES = (TrackStatus.SEED, TrackStatus.TRACKED, TrackStatus.REACQUIRED)
+
+
+@dataclass
+class Track2D:
+    """2D tracks of K markers in one video over F consecutive frames ``first_frame .. first_frame+F-1``
+    (always in increasing frame order, whatever the tracking direction).
+
+    - ``uv_px (F, K, 2)``: marker centre, pixels (OpenCV convention, pixel centres at integers);
+      NaN where the marker was not seen.
+    - ``confidence (F, K)`` in [0, 1]: 0 where not seen.
+    - ``status (F, K)`` uint8 :class:`TrackStatus` codes.
+    - ``settings``: JSON-able tracker name and options, for provenance.
+    """
+
+    uv_px: np.ndarray
+    confidence: np.ndarray
+    status: np.ndarray
+    first_frame: int = 0
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def frames(self) -> np.ndarray:
+        """(F,) absolute frame indices."""
+        return np.arange(self.first_frame, self.first_frame + self.uv_px.shape[0])
+
+    @property
+    def seen(self) -> np.ndarray:
+        """(F, K) bool: the uv is a measurement."""
+        return np.isin(self.status, [int(s) for s in SEEN_STATUSES])
+
+    @classmethod
+    def empty(cls, frames: int, markers: int, first_frame: int = 0,
+              settings: dict[str, Any] | None = None) -> Track2D:
+        """All NaN, confidence 0, status NONE."""
+        return cls(np.full((frames, markers, 2), np.nan), np.zeros((frames, markers)),
+                   np.zeros((frames, markers), np.uint8), first_frame, dict(settings or {}))
+
+
+class Tracker(Protocol):
+    """A 2D marker tracker: follows K markers through one video from given start positions."""
+
+    name: str
+
+    def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
+              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None) -> Track2D:
+        """Track from ``start_uv_px (K, 2)`` (NaN = no start for that marker) at ``start_frame`` in
+        ``direction`` (+1 forward, -1 backward) until ``stop_frame`` (exclusive, None = video end)."""
+        ...
+
+
+@dataclass(frozen=True)
+class FrameRange:
+    """The frames one tracking run visits, in visiting order: ``range(start, stop, direction)``."""
+
+    start: int
+    stop: int
+    direction: int
+
+    @property
+    def indices(self) -> range:
+        return range(self.start, self.stop, self.direction)
+
+    @property
+    def first_frame(self) -> int:
+        return min(self.start, self.stop - self.direction)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def check_request(video_path: str | Path, start_uv_px: np.ndarray, start_frame: int, direction: int,
+                  stop_frame: int | None) -> tuple[np.ndarray, FrameRange]:
+    """Validate a ``track`` call; returns ``start_uv_px`` as (K, 2) float64 and the frame range.
+    Raises :class:`InputError` for a bad request."""
+    info = probe_video(video_path)
+    uv = np.asarray(start_uv_px, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2 or uv.shape[0] == 0:
+        raise InputError(f"start positions have shape {uv.shape}; give one (u, v) pixel pair per marker, (K, 2)")
+    if direction not in (1, -1):
+        raise InputError(f"tracking direction {direction!r} is not +1 or -1: use 1 (forward) or -1 (backward)")
+    if not 0 <= start_frame < info.frames:
+        raise InputError(f"start frame {start_frame} is outside video {info.path} (frames 0..{info.frames - 1}): "
+                         "pick a frame inside the video")
+    stop = (info.frames if direction > 0 else -1) if stop_frame is None else int(stop_frame)
+    stop = min(max(stop, -1), info.frames)
+    if (stop - start_frame) * direction <= 0:
+        raise InputError(f"stop frame {stop_frame} lies before start frame {start_frame} in direction {direction}: "
+                         "nothing to track; swap them or change the direction")
+    w, h = info.size_px
+    ok = np.isfinite(uv).all(axis=1)
+    outside = ok & ((uv[:, 0] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] < 0) | (uv[:, 1] > h - 1))
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        raise InputError(f"start position of marker {k} ({uv[k, 0]:.1f}, {uv[k, 1]:.1f}) px is outside the "
+                         f"{w}x{h} frame: fix the start positions")
+    return uv, FrameRange(int(start_frame), stop, direction)
+
+
+def stream_frames(video_path: str | Path, frames: FrameRange) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(frame index, gray (H, W) uint8)`` in visiting order.  Forward streams one frame at a
+    time; backward decodes chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    idx = frames.indices
+    if frames.direction > 0:
+        for i, gray in enumerate(islice(iter_frames(video_path, start=idx[0]), len(idx))):
+            yield idx[0] + i, gray
+        return
+    hi = idx[0]
+    lo_end = idx[-1]
+    while hi >= lo_end:
+        lo = max(hi - BACKWARD_CHUNK_FRAMES + 1, lo_end)
+        chunk = list(islice(iter_frames(video_path, start=lo), hi - lo + 1))
+        if len(chunk) != hi - lo + 1:
+            raise InputError(f"video {video_path} ends before frame {hi}: the file may be truncated; record it again")
+        for i in range(len(chunk) - 1, -1, -1):
+            yield lo + i, chunk[i]
+        hi = lo - 1

@@ -1,0 +1,276 @@
+"""Small-patch image operations shared by the trackers, vectorized over markers.
+
+All positions are (N, 2) ``(u, v)`` pixels in the full frame (OpenCV convention, pixel centres at
+integers).  A patch of half width ``half`` is ``P = 2 * half + 1`` pixels square, centred on its
+position; stacks of patches are (N, P, P) float32.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.ndimage import minimum_filter
+
+#: Gauss-Newton stops when every marker's step is below this (px).
+REFINE_TOL_PX = 0.01
+
+
+class FrameView:
+    """The part of one gray frame around a set of positions, as float32, padded by edge replication
+    so that every patch and search window of radius ``margin_px`` around them can be sliced.
+
+    ``inside(uv, radius)`` tells which positions keep a window of ``radius`` inside the real frame."""
+
+    def __init__(self, gray: np.ndarray, uv_px: np.ndarray, margin_px: int):
+        self.height, self.width = gray.shape
+        pts = uv_px[np.isfinite(uv_px).all(axis=1)]
+        if len(pts) == 0:
+            pts = np.array([[self.width / 2, self.height / 2]])
+        lo = np.floor(pts.min(axis=0)).astype(int) - margin_px - 2
+        hi = np.ceil(pts.max(axis=0)).astype(int) + margin_px + 3
+        x0, y0 = max(lo[0], 0), max(lo[1], 0)
+        x1, y1 = min(hi[0], self.width), min(hi[1], self.height)
+        crop = gray[y0:y1, x0:x1].astype(np.float32)
+        pad = (max(y0 - lo[1], 0), max(hi[1] - y1, 0), max(x0 - lo[0], 0), max(hi[0] - x1, 0))
+        if any(pad):
+            crop = cv2.copyMakeBorder(crop, *pad, cv2.BORDER_REPLICATE)
+        self.img = crop
+        self.x0, self.y0 = lo[0], lo[1]
+        self._energy: tuple[np.ndarray, np.ndarray] | None = None
+
+    def weighted_energy(self, weights: np.ndarray) -> np.ndarray:
+        """``sum w I^2`` over the (P, P) window centred on every pixel of the view (cached per frame)."""
+        if self._energy is None or self._energy[0] is not weights:
+            sq = self.img * self.img
+            self._energy = (weights, cv2.filter2D(sq, -1, weights, borderType=cv2.BORDER_REPLICATE))
+        return self._energy[1]
+
+    def inside(self, uv_px: np.ndarray, radius: float) -> np.ndarray:
+        """(N,) bool: the square window of ``radius`` px around each position lies in the frame."""
+        with np.errstate(invalid="ignore"):
+            return ((uv_px[:, 0] - radius >= 0) & (uv_px[:, 0] + radius <= self.width - 1)
+                    & (uv_px[:, 1] - radius >= 0) & (uv_px[:, 1] + radius <= self.height - 1))
+
+    def sample(self, uv_px: np.ndarray, half: int) -> np.ndarray:
+        """(N, P, P) bilinear samples centred exactly on ``uv_px (N, 2)`` (sub-pixel)."""
+        n, p = len(uv_px), 2 * half + 1
+        d = _offsets(half)
+        mx = np.empty((n, p, p), np.float32)
+        my = np.empty((n, p, p), np.float32)
+        mx[:] = (uv_px[:, 0] - self.x0).astype(np.float32)[:, None, None] + d[None, None, :]
+        my[:] = (uv_px[:, 1] - self.y0).astype(np.float32)[:, None, None] + d[None, :, None]
+        out = cv2.remap(self.img, mx.reshape(n * p, p), my.reshape(n * p, p), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(n, p, p)
+
+    def window(self, centre_px: np.ndarray, half: int) -> np.ndarray:
+        """The (P, P) window at integer ``centre_px (2,)`` (no interpolation)."""
+        cx, cy = int(centre_px[0]) - self.x0, int(centre_px[1]) - self.y0
+        return self.img[cy - half:cy + half + 1, cx - half:cx + half + 1]
+
+
+_OFFSETS: dict[int, np.ndarray] = {}
+
+
+def _offsets(half: int) -> np.ndarray:
+    if half not in _OFFSETS:
+        _OFFSETS[half] = np.arange(-half, half + 1, dtype=np.float32)
+    return _OFFSETS[half]
+
+
+def gaussian_weights(half: int, sigma_px: float) -> np.ndarray:
+    """(P, P) float32 Gaussian weights of ``sigma_px`` centred on the patch (peak 1)."""
+    d = np.arange(-half, half + 1, dtype=np.float32)
+    return np.exp(-(d[None, :] ** 2 + d[:, None] ** 2) / (2 * sigma_px**2)).astype(np.float32)
+
+
+def ssd_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, search_half: int,
+               weights: np.ndarray | None) -> np.ndarray:
+    """Eq. 1: the SSD surface of each template over integer offsets ``-search_half..search_half``
+    around integer ``centres_px (N, 2)``.  Returns (N, S, S), S = 2 * search_half + 1; row = v offset.
+    ``weights (P, P)`` weight each squared difference (None = the plain sum of eq. 1).
+
+    Weighted: ``sum w (I - T)^2 = sum w I^2 - 2 sum (w T) I + sum w T^2``, two cross-correlations."""
+    half = templates.shape[1] // 2
+    s = 2 * search_half + 1
+    r = half + search_half
+    out = np.empty((len(centres_px), s, s), np.float32)
+    cx = centres_px[:, 0].astype(int) - view.x0
+    cy = centres_px[:, 1].astype(int) - view.y0
+    img = view.img
+    if weights is None:
+        for i in range(len(out)):
+            out[i] = cv2.matchTemplate(img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1], templates[i],
+                                       cv2.TM_SQDIFF)
+        return out
+    wt = (weights[None] * templates).astype(np.float32)
+    const = (wt * templates).sum(axis=(1, 2))
+    energy = view.weighted_energy(weights)  # sum of w I^2 around every pixel, once per frame
+    sh = search_half
+    for i in range(len(out)):
+        y0, y1, x0, x1 = cy[i] - r, cy[i] + r + 1, cx[i] - r, cx[i] + r + 1
+        out[i] = energy[cy[i] - sh:cy[i] + sh + 1, cx[i] - sh:cx[i] + sh + 1]
+        out[i] -= 2.0 * cv2.matchTemplate(img[y0:y1, x0:x1], wt[i], cv2.TM_CCORR)
+    out += const[:, None, None]
+    return out
+
+
+def motion_prior(surface: np.ndarray, templates: np.ndarray, weights: np.ndarray, prior_px: float) -> np.ndarray:
+    """A cost surface (N, S, S) for choosing the match: the SSD divided by each template's weighted energy
+    about its mean (so ~0 = perfect, ~2 = unrelated), plus ``(offset / prior_px)^2``: of two similar
+    blobs the one nearer the prediction wins."""
+    s = surface.shape[1]
+    w = weights / weights.sum()
+    t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
+    energy = np.maximum((t * t * weights).sum(axis=(1, 2)), 1e-6)
+    d = np.arange(s) - s // 2
+    dist2 = (d[None, :] ** 2 + d[:, None] ** 2) / prior_px**2
+    return surface / energy[:, None, None] + dist2[None]
+
+
+def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None = None,
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum of each SSD surface (N, S, S): ``offset_px (N, 2)`` (du, dv) from the centre, the minimum
+    value (N,), and ``at_edge (N,)`` (the minimum lies on the search border: motion may exceed it).
+    ``cost`` (same shape), when given, chooses among the local minima of ``surface`` the one of least
+    cost (see :func:`motion_prior`): the choice always lands on a blob, not on a slope.
+    ``subpixel`` fits a parabola through the minimum and its two neighbours along each axis."""
+    n, s, _ = surface.shape
+    if cost is not None:
+        local = surface <= minimum_filter(surface, size=(1, 3, 3), mode="nearest")
+        cost = np.where(local, cost, np.inf)
+    flat = (surface if cost is None else cost).reshape(n, -1).argmin(axis=1)
+    iv, iu = np.divmod(flat, s)
+    rows = np.arange(n)
+    best = surface[rows, iv, iu]
+    at_edge = (iu == 0) | (iu == s - 1) | (iv == 0) | (iv == s - 1)
+    du = iu.astype(np.float64)
+    dv = iv.astype(np.float64)
+    if subpixel:
+        ok = ~at_edge
+        r, a, b = rows[ok], iv[ok], iu[ok]
+        for axis_val, prev, nxt in ((du, surface[r, a, b - 1], surface[r, a, b + 1]),
+                                    (dv, surface[r, a - 1, b], surface[r, a + 1, b])):
+            denom = prev - 2 * best[ok] + nxt
+            step = np.where(denom > 1e-9, 0.5 * (prev - nxt) / np.maximum(denom, 1e-9), 0.0)
+            axis_val[ok] += np.clip(step, -0.5, 0.5)
+    half = s // 2
+    return np.stack([du - half, dv - half], axis=1), best, at_edge
+
+
+def template_model(templates: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Precomputations for :func:`refine_translation` (inverse compositional Gauss-Newton):
+    zero-mean templates (N, P, P), their gradients (N, 2, P, P), and inverse Hessians (N, 2, 2)."""
+    w = weights / weights.sum()
+    t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
+    gy, gx = np.gradient(t, axis=(1, 2))
+    g = np.stack([gx, gy], axis=1)
+    h = np.einsum("nipq,njpq,pq->nij", g, g, w)
+    det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
+    det = np.where(np.abs(det) > 1e-12, det, np.inf)
+    hinv = np.stack([np.stack([h[:, 1, 1], -h[:, 0, 1]], -1), np.stack([-h[:, 0, 1], h[:, 0, 0]], -1)], 1)
+    return t, g, hinv / det[:, None, None]
+
+
+def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N,) weighted RMS difference after gain and offset normalization, in units of the template's
+    weighted standard deviation: ``sqrt(2 (1 - NCC))``; 0 = identical, ~1.4 = unrelated, 2 = inverted."""
+    w = weights / weights.sum()
+    p = patches - (patches * w).sum(axis=(1, 2), keepdims=True)
+    sp = np.sqrt((p * p * w).sum(axis=(1, 2)))
+    st = np.sqrt((zero_mean_templates**2 * w).sum(axis=(1, 2)))
+    ncc = (p * zero_mean_templates * w).sum(axis=(1, 2)) / np.maximum(sp * st, 1e-9)
+    return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
+
+
+def refine_translation(view: FrameView, uv_px: np.ndarray, model: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       weights: np.ndarray, iterations: int = 4, max_shift_px: float = 2.0,
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel alignment of each template to the frame (inverse compositional Gauss-Newton, translation,
+    with gain and offset normalization), starting at ``uv_px (N, 2)``.  Returns the refined positions
+    (N, 2) and the :func:`normalized_residual` (N,).  A marker whose refinement wanders more than
+    ``max_shift_px`` from the start keeps its start position."""
+    t0, grad, hinv = model
+    half = t0.shape[1] // 2
+    w = weights / weights.sum()
+    st = np.sqrt((t0**2 * w).sum(axis=(1, 2)))[:, None, None]
+    pos = uv_px.astype(np.float64).copy()
+    for _ in range(iterations):
+        patch = view.sample(pos, half)
+        p = patch - (patch * w).sum(axis=(1, 2), keepdims=True)
+        sp = np.sqrt((p * p * w).sum(axis=(1, 2)))[:, None, None]
+        err = p * (st / np.maximum(sp, 1e-6)) - t0
+        b = np.einsum("nipq,npq,pq->ni", grad, err, w)
+        step = np.einsum("nij,nj->ni", hinv, b)
+        pos -= step
+        if np.all(np.abs(step) < REFINE_TOL_PX):
+            break
+    moved = np.linalg.norm(pos - uv_px, axis=1)
+    bad = ~(moved <= max_shift_px)
+    pos[bad] = uv_px[bad]
+    return pos, normalized_residual(view.sample(pos, half), t0, weights)
+
+
+def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """How marker-like each position looks, from one patch per position:
+
+    - ``darkness (N,)``, grey levels: median of a ring just outside the marker minus the mean of its
+      central disc (about 0 where no marker is; robust to a neighbour's edge in the ring);
+    - ``dark_ring (N,)``: the fraction of a wider ring (0.75 diameter + 1 px) at least half as dark as
+      the centre, relative to that ring's bright end (90th percentile): a marker on skin is an island
+      (~0), on the lip line ~0.2, on the edge of the open mouth or a shadow ~0.5."""
+    r = diameter_px / 2
+    r_out = 0.75 * diameter_px + 1.0
+    half = int(np.ceil(max(r + 3, r_out + 1)))
+    patch = view.sample(uv_px, half)
+    d = np.arange(-half, half + 1)
+    dist = np.hypot(d[None, :], d[:, None])
+    centre = patch[:, dist <= max(0.45 * r, 0.75)].mean(axis=1)
+    near_ring = patch[:, (dist >= r + 1.0) & (dist <= r + 3.0)]
+    darkness = np.median(near_ring, axis=1) - centre
+    ring = patch[:, np.abs(dist - r_out) <= 0.5]
+    kth = int(0.9 * (ring.shape[1] - 1))
+    bright = np.partition(ring, kth, axis=1)[:, kth]
+    depth = np.maximum(bright - centre, 1e-6)
+    return darkness, ((bright[:, None] - ring) >= 0.5 * depth[:, None]).mean(axis=1)
+
+
+def estimate_diameter(view: FrameView, uv_px: np.ndarray, max_diameter_px: float = 16.0) -> np.ndarray:
+    """(N,) marker diameter from the darkness volume: ``2 sqrt(sum(dark) / (pi * peak))``, where ``dark``
+    is the background (outer-ring median) minus the image, clipped at 0, within ``max_diameter_px``."""
+    half = int(np.ceil(max_diameter_px / 2)) + 2
+    patch = view.sample(uv_px, half)
+    d = np.arange(-half, half + 1)
+    dist = np.hypot(d[None, :], d[:, None])
+    bg = np.median(patch[:, (dist >= half - 1.5) & (dist <= half)], axis=1)
+    dark = np.clip(bg[:, None, None] - patch, 0, None) * (dist <= max_diameter_px / 2)
+    peak = dark[:, (dist <= 1.5)].max(axis=1)
+    return 2.0 * np.sqrt(dark.sum(axis=(1, 2)) / (np.pi * np.maximum(peak, 1e-6)))
+
+
+def darkness_centroid(view: FrameView, uv_px: np.ndarray, diameter_px: float, iterations: int = 1,
+                      floor_fraction: float = 0.4) -> np.ndarray:
+    """Re-centre each position on its marker's darkness centroid (N, 2).  Weights: ``dark - floor_fraction
+    * peak`` clipped at 0, where ``dark`` is the mean of a ring around the marker minus the image (for
+    isolated markers: nothing else in the ring), within a disc of ``diameter / 2 + 1.5`` px centred on
+    the current estimate; iterated so that the window is centred."""
+    r = diameter_px / 2
+    half = int(np.ceil(r + 3))
+    d = np.arange(-half, half + 1, dtype=np.float64)
+    dx, dy = np.meshgrid(d, d)
+    dist = np.hypot(dx, dy)
+    inner = dist <= r + 1.5
+    ring = (dist >= r + 1.5) & (dist <= r + 3.0)
+    pos = uv_px.astype(np.float64).copy()
+    for _ in range(iterations):
+        patch = view.sample(pos, half).astype(np.float64)
+        bg = patch[:, ring].mean(axis=1)  # isolated markers only: no neighbour in the ring
+        dark = (bg[:, None, None] - patch) * inner
+        peak = dark.max(axis=(1, 2))
+        wgt = np.clip(dark - floor_fraction * peak[:, None, None], 0.0, None)
+        tot = wgt.sum(axis=(1, 2))
+        ok = tot > 0
+        shift = np.stack([(wgt * dx).sum(axis=(1, 2)), (wgt * dy).sum(axis=(1, 2))], 1) / np.maximum(tot, 1e-9)[:, None]
+        pos[ok] += np.clip(shift[ok], -1.0, 1.0)
+    return pos
+

@@ -1,0 +1,119 @@
+"""SSD block-matching marker tracker: the paper's eq. 1 and our production upgrades.
+
+Eq. 1 (NOTES.md section 2): the template is the ``m x m`` mask around the marker in frame t; its new
+position in frame t+1 is the integer offset within the search block ``-b/2 .. b/2`` that minimizes the
+sum of squared differences.  ``mode="paper"`` does exactly that (integer pixels, previous-frame
+template, no other checks).  ``mode="production"`` (default) adds, each behind its own option:
+
+- ``predict``: the search block is centred on a prediction: pyramidal Lucas-Kanade flow with a window
+  much larger than a marker (it sees the lip contour), constant velocity where that fails; a motion
+  prior favours the nearer of two similar blobs; with drift control, a marker whose anchor template
+  aligns right at the prediction (small shift, low residual) skips the block search;
+- ``subpixel``: sub-pixel positions and templates, a Gaussian weight on the marker in the SSD, a
+  parabola through the SSD minimum, then Gauss-Newton alignment of a template (translation, gain and
+  offset);
+- ``drift_control``: the block match is refined against the marker's first-frame (anchor) template,
+  and that is kept when it lands within ``DRIFT_AGREE_PX`` of the block match with a good residual, so
+  errors do not accumulate frame to frame; otherwise the previous-frame template is used;
+- ``recentre`` (off by default): an isolated marker is finally moved onto the centroid of its darkness
+  (ring background minus the image).  It helps where the skin does not move with the marker (the blob
+  test videos: median 0.09 -> 0.05 px) and hurts on the rendered face, where shading and lip edges
+  bias the centroid (0.098 -> 0.111 px); see docs/tracking.md;
+- ``occlusion``: a match whose darkness has faded (OCCLUDED), whose residual is too high or whose
+  surroundings are dark (an edge: LOST) is NaN; while unseen the marker's prediction follows its
+  neighbours' motion, and it is re-acquired when a marker-like blob matching its anchor reappears
+  near the prediction and is clearly its own;
+- ``identity_check``: two tracks never sit on the same blob (:mod:`pipelines.tracking.identity`).
+
+Confidence per marker per frame, in [0, 1] (:func:`pipelines.tracking.ssd_run.match_confidence`; the
+thresholds live in :mod:`pipelines.tracking.ssd_run`):
+``(1 - (residual / MAX_RESIDUAL)^2) * contrast term``, where the residual is the normalized template
+residual (``sqrt(2 (1 - NCC))``) and the contrast term rises from 0 at ``MIN_CONTRAST_RATIO`` to 1 at
+``FULL_CONTRAST_RATIO`` of the seed's darkness; times ``FALLBACK_CONFIDENCE`` when drift control could
+not confirm the match.  Paper mode: ``1 - residual / MAX_RESIDUAL`` to the previous frame, for
+information only (eq. 1 never rejects a match).  See docs/tracking.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from db.errors import InputError
+from db.progress import Progress, silent
+from pipelines.tracking.base import Track2D, check_request, stream_frames
+from pipelines.tracking.ssd_run import PROGRESS_EVERY, Run, check_complete, match_confidence
+
+#: eq. 1, m: mask width, px (the paper gives no value; ours: a ~6 px marker and a ring of skin).
+DEFAULT_MASK_PX = 11
+#: eq. 1, b: search block, px; offsets -b/2 .. b/2 (the paper gives no value; ours: +-8 px per frame).
+DEFAULT_SEARCH_PX = 16
+_PRESETS = {
+    "paper": dict(subpixel=False, drift_control=False, recentre=False, predict=False, occlusion=False,
+                  identity_check=False),
+    "production": dict(subpixel=True, drift_control=True, recentre=False, predict=True, occlusion=True,
+                       identity_check=True),
+}
+
+
+class SSDTracker:
+    """Block-matching tracker (eq. 1).  ``mode`` sets the defaults of the six options; an option given
+    explicitly overrides its preset.  ``marker_diameter_px=None`` measures it on the start frame."""
+
+    name = "ssd"
+
+    def __init__(self, mode: str = "production", mask_px: int = DEFAULT_MASK_PX,
+                 search_px: int = DEFAULT_SEARCH_PX, subpixel: bool | None = None,
+                 drift_control: bool | None = None, recentre: bool | None = None, predict: bool | None = None,
+                 occlusion: bool | None = None, identity_check: bool | None = None,
+                 marker_diameter_px: float | None = None):
+        if mode not in _PRESETS:
+            raise InputError(f"unknown SSD tracker mode {mode!r}: use 'paper' or 'production'")
+        if int(mask_px) < 3 or int(search_px) < 2:
+            raise InputError(f"mask {mask_px} px / search {search_px} px too small: use mask >= 3, search >= 2")
+        opts = dict(_PRESETS[mode])
+        given = dict(subpixel=subpixel, drift_control=drift_control, recentre=recentre, predict=predict,
+                     occlusion=occlusion,
+                     identity_check=identity_check)
+        opts.update({k: bool(v) for k, v in given.items() if v is not None})
+        self.mode = mode
+        self.mask_px = int(mask_px)
+        self.search_px = int(search_px)
+        self.options = opts
+        self.marker_diameter_px = marker_diameter_px
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """JSON-able options, for provenance."""
+        return dict(tracker=self.name, mode=self.mode, mask_px=self.mask_px, search_px=self.search_px,
+                    marker_diameter_px=self.marker_diameter_px, **self.options)
+
+    def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
+              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None) -> Track2D:
+        """Track ``start_uv_px (K, 2)`` (NaN = no start) from ``start_frame`` in ``direction`` up to
+        ``stop_frame`` (exclusive; None = the end, or frame 0 backward).  Returns a :class:`Track2D`."""
+        uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
+        out = Track2D.empty(len(frames), len(uv0), frames.first_frame, self.settings)
+        if not np.isfinite(uv0).all(axis=1).any():
+            return out  # NaN in, NaN out: nothing to follow in this view
+        run = Run(self, uv0)
+        stage = f"tracking {Path(video_path).name}"
+        done = 0
+        for index, gray in stream_frames(video_path, frames):
+            row = index - frames.first_frame
+            if done == 0:
+                run.seed(gray)
+            else:
+                run.step(gray)
+            out.uv_px[row], out.confidence[row], out.status[row] = run.uv, run.conf, run.status
+            done += 1
+            if done % PROGRESS_EVERY == 0 or done == len(frames):
+                progress(stage, done, len(frames))
+        out.settings["marker_diameter_px"] = float(run.diameter)
+        check_complete(out, frames, video_path, done)
+        return out
+
+
+__all__ = ["DEFAULT_MASK_PX", "DEFAULT_SEARCH_PX", "SSDTracker", "match_confidence"]

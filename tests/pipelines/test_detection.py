@@ -1,0 +1,91 @@
+"""Marker detection on synthetic frames with known truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from pipelines.detection import Detections, detect_markers
+from tests.pipelines.blobvideo import render_frame, skin_texture, wandering_scene, write_blob_video
+
+
+def match(det: Detections, truth_uv: np.ndarray) -> np.ndarray:
+    """Distance from each true marker to its nearest detection (K,)."""
+    return np.linalg.norm(det.uv_px[:, None] - truth_uv[None], axis=-1).min(axis=0)
+
+
+def face_frame(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A neutral face stand-in (400 x 300): skin, two soft eye sockets, two nostrils, the closed lip
+    line, a dark hairline band, and 20 markers (6 px) around the mouth and on the face."""
+    rng = np.random.default_rng(seed)
+    w, h = 400, 300
+    img = skin_texture((w, h), seed).astype(np.float64)
+    yy, xx = np.mgrid[0:h, 0:w]
+    for ex in (140, 260):  # eye sockets: broad soft shadows
+        img -= 55 * np.exp(-(((xx - ex) / 22) ** 2 + ((yy - 80) / 12) ** 2))
+    nostrils = np.zeros((h, w), np.float32)
+    for nx in (185, 215):
+        cv2.ellipse(nostrils, (nx, 165), (7, 4), 20 if nx < 200 else -20, 0, 360, 1.0, -1)
+    mouth = np.zeros((h, w), np.float32)
+    cv2.ellipse(mouth, (200, 215), (45, 1), 0, 0, 360, 1.0, -1)  # the closed lips' dark line
+    img *= 1 - 0.7 * cv2.GaussianBlur(nostrils, (0, 0), 1.2) - 0.6 * cv2.GaussianBlur(mouth, (0, 0), 0.8)
+    img[:12] *= 0.35  # hair at the top edge
+    t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    lips = np.stack([200 + 52 * np.cos(t), 215 + 20 * np.sin(t)], 1)
+    face = np.array([[200, 40], [200, 130], [120, 140], [280, 140], [110, 200], [290, 200], [200, 280],
+                     [150, 250]], float)
+    uv = np.vstack([lips, face]) + rng.uniform(-0.5, 0.5, (20, 2))
+    frame = render_frame(np.clip(img, 0, 255).astype(np.float32), uv, np.ones(len(uv), bool), 6.0, 1.5, rng)
+    return frame, uv
+
+
+def test_markers_found_with_subpixel_centres_on_a_video_frame(tmp_path):
+    from pipelines.video import read_frame
+
+    scene = wandering_scene(3)
+    path = write_blob_video(tmp_path / "w.mp4", scene, noise_std=2.0)
+    det = detect_markers(read_frame(path, 2))
+    assert len(det) == scene.uv_px.shape[1]
+    err = match(det, scene.uv_px[2])
+    assert np.median(err) < 0.08 and err.max() < 0.25
+    assert np.allclose(det.diameter_px, 5.6, atol=0.6)  # measured at 70 % darkness: a little under 6
+    assert (det.contrast > 80).all() and (np.diff(det.score) <= 0).all()
+
+
+def test_face_features_are_not_markers():
+    frame, truth = face_frame()
+    det = detect_markers(frame)
+    err = match(det, truth)
+    assert (err < 0.3).all(), f"missed markers: {np.flatnonzero(err >= 0.3)}"
+    extra = np.linalg.norm(det.uv_px[:, None] - truth[None], axis=-1).min(axis=1) > 2.0
+    assert not extra.any(), f"false detections at {det.uv_px[extra].round(1).tolist()}"
+
+
+def test_region_of_interest_limits_the_search_and_keeps_frame_coordinates():
+    frame, truth = face_frame()
+    det = detect_markers(frame, roi=(130, 180, 140, 80))  # the mouth only
+    inside = (truth[:, 0] > 130) & (truth[:, 0] < 270) & (truth[:, 1] > 180) & (truth[:, 1] < 260)
+    assert len(det) == inside.sum()
+    assert (match(det, truth[inside]) < 0.3).all()
+
+
+def test_marker_size_limits_filter_blobs():
+    frame, truth = face_frame()
+    assert len(detect_markers(frame, min_diameter_px=15.0, max_diameter_px=30.0)) == 0
+    nostrils = detect_markers(frame, min_diameter_px=8.0, max_diameter_px=20.0)  # nostril-sized blobs
+    assert len(nostrils) >= 2 and np.allclose(nostrils.uv_px[:2, 1], 165, atol=1)  # the best two
+    assert len(detect_markers(np.full((100, 100), 128, np.uint8))) == 0
+
+
+@pytest.mark.parametrize("kwargs, match_text", [
+    (dict(gray=np.zeros((10, 10, 3), np.uint8)), "gray"),
+    (dict(gray=np.zeros((50, 50), np.float32)), "gray"),
+    (dict(min_diameter_px=9.0, max_diameter_px=4.0), "empty"),
+    (dict(roi=(500, 500, 50, 50)), "region of interest"),
+])
+def test_bad_input_raises_input_error(kwargs, match_text):
+    args = dict(gray=np.full((100, 100), 128, np.uint8)) | kwargs
+    with pytest.raises(InputError, match=match_text):
+        detect_markers(**args)

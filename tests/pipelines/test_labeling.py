@@ -1,0 +1,136 @@
+"""Labeling: naming the markers of a take's first frame across views, on synthetic scenes with truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from db.layout import load_layout
+from pipelines.cameras import Camera, CameraSet
+from pipelines.detection import Detections
+from pipelines.labeling import FLAG_CONFIDENCE, HEAD_FACING_FRONT, label_markers, triangulate_rays
+
+LAYOUT = load_layout("paper56")
+SIZE = (640, 480)
+#: Two 6 px markers whose centres are closer than this in a view merge into one blob there.
+MERGED_PX = 3.5
+
+
+def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    fwd = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross([0.0, 1.0, 0.0], fwd)
+    right /= np.linalg.norm(right)
+    rot = np.stack([right, np.cross(fwd, right), fwd])
+    return rot, -rot @ centre
+
+
+def rig() -> CameraSet:
+    """Front camera = world; left/right cameras 40 degrees around a point 550 mm ahead."""
+    K = np.array([[1250.0, 0, 320], [0, 1250.0, 240], [0, 0, 1]])
+    dist = np.array([-0.08, 0.12, 0.0, 0.0, 0.0])
+    pivot = np.array([0.0, 30.0, 550.0])
+    cams = [Camera("front", K, dist, np.eye(3), np.zeros(3), SIZE)]
+    for name, az in (("left", 40.0), ("right", -40.0)):
+        a = np.radians(az)
+        centre = pivot + 580.0 * np.array([np.sin(a), 0.0, -np.cos(a)])
+        rot, t = look_at(centre, pivot)
+        cams.append(Camera(name, K * [[1.01], [1.01], [1]], dist, rot, t, SIZE))
+    return CameraSet(tuple(cams))
+
+
+def scene(seed: int = 0, yaw_deg: float = 5.0, drop: int = 0, clutter: int = 0, jitter_px: float = 0.1):
+    """Truth world positions (K, 3), per-view truth uv (C, K, 2) (NaN = hidden) and the detections."""
+    rng = np.random.default_rng(seed)
+    head = LAYOUT.neutral_mm * [1.04, 0.97, 1.0] + rng.normal(0, 0.5, (len(LAYOUT), 3))  # this speaker
+    a = np.radians(yaw_deg)
+    yaw = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    rot = HEAD_FACING_FRONT @ yaw
+    xyz = head @ rot.T + [3.0, -35.0, 620.0]
+    normals = (head - [0.0, -40.0, 0.0]) @ rot.T
+    cams = rig()
+    truth_uv = np.full((len(cams), len(LAYOUT), 2), np.nan)
+    dets = {}
+    for c, cam in enumerate(cams):
+        to_cam = cam.centre_mm - xyz
+        cosang = (normals * to_cam).sum(1) / np.linalg.norm(normals, axis=1) / np.linalg.norm(to_cam, axis=1)
+        vis = cosang > 0.15
+        proj = cam.project(xyz)
+        gap = np.linalg.norm(proj[:, None] - proj[None], axis=-1)
+        gap[~vis] = gap[:, ~vis] = np.inf
+        np.fill_diagonal(gap, np.inf)
+        vis &= gap.min(axis=1) > MERGED_PX  # overlapping markers merge into one blob: not detected
+        truth_uv[c, vis] = proj[vis]
+        shown = np.flatnonzero(vis)
+        if drop:
+            shown = np.setdiff1d(shown, rng.choice(shown, drop, replace=False))
+        uv = truth_uv[c, shown] + rng.normal(0, jitter_px, (len(shown), 2))
+        if clutter:
+            centre = np.nanmean(truth_uv[c], axis=0)
+            uv = np.vstack([uv, centre + rng.uniform(-150, 150, (clutter, 2))])
+        order = rng.permutation(len(uv))
+        uv = uv[order]
+        dets[cam.name] = Detections(uv, np.full(len(uv), 6.0), np.full(len(uv), 100.0), np.ones(len(uv)))
+    return xyz, truth_uv, dets, cams
+
+
+def check_labels(labels, truth_uv: np.ndarray, tol_px: float = 0.5) -> tuple[int, int]:
+    """(correct, wrong) per-view assignments; a NaN label is neither."""
+    d = np.linalg.norm(labels.uv_px - truth_uv, axis=-1)
+    found = np.isfinite(labels.uv_px).all(axis=-1)
+    wrong = found & ~(d < tol_px)
+    return int((found & (d < tol_px)).sum()), int(wrong.sum())
+
+
+def test_triangulate_rays_intersects_exactly():
+    origins = np.array([[0.0, 0, 0], [100.0, 0, 0]])
+    point = np.array([20.0, 10.0, 500.0])
+    dirs = point - origins
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    out = triangulate_rays(origins, dirs[None], np.array([[True, True]]))
+    assert np.allclose(out[0], point)
+    assert np.isnan(triangulate_rays(origins, dirs[None], np.array([[True, False]]))).all()
+
+
+def test_all_56_markers_named_in_every_view_that_sees_them():
+    xyz, truth_uv, dets, cams = scene()
+    labels = label_markers(dets, cams, LAYOUT)
+    correct, wrong = check_labels(labels, truth_uv)
+    assert wrong == 0
+    assert correct == np.isfinite(truth_uv[..., 0]).sum()
+    seen2 = np.isfinite(truth_uv[..., 0]).sum(axis=0) >= 2
+    assert np.nanmax(np.linalg.norm(labels.xyz_mm[seen2] - xyz[seen2], axis=1)) < 0.5
+    assert labels.uv_px.shape == (3, 56, 2) and labels.confidence.shape == (56,)
+    assert seen2.all() and (np.isfinite(labels.xyz_mm).all(axis=1)).all()  # all 56 named and in 3D
+    assert np.median(labels.confidence[seen2]) > 0.7
+
+
+@pytest.mark.parametrize("seed, yaw", [(1, -8.0), (2, 10.0), (3, 0.0), (4, -12.0), (5, 6.0)])
+def test_missing_markers_and_clutter_are_never_mislabelled(seed, yaw):
+    xyz, truth_uv, dets, cams = scene(seed=seed, yaw_deg=yaw, drop=4, clutter=20, jitter_px=0.2)
+    labels = label_markers(dets, cams, LAYOUT)
+    correct, wrong = check_labels(labels, truth_uv, tol_px=1.2)  # 1.2 px: jitter outliers, not neighbours
+    assert correct >= np.isfinite(truth_uv[..., 0]).sum() - 12 - 8  # the dropped ones (+ a few unsure)
+    views = np.isfinite(labels.uv_px[..., 0]).sum(axis=0)
+    flagged = {name for name, _ in labels.flagged}
+    bad = np.isfinite(labels.uv_px[..., 0]) & ~(np.linalg.norm(labels.uv_px - truth_uv, axis=-1) < 1.2)
+    assert wrong <= 1 and {LAYOUT.names[m] for m in np.flatnonzero(bad.any(axis=0))} <= flagged  # never silent
+    for m in np.flatnonzero(views < 2):
+        assert LAYOUT.names[m] in flagged and np.isnan(labels.xyz_mm[m]).all()
+    low = np.flatnonzero(labels.confidence < FLAG_CONFIDENCE)
+    assert {LAYOUT.names[m] for m in low} <= flagged  # low confidence is never silent
+
+
+def test_nothing_to_label_flags_every_marker():
+    _, _, dets, cams = scene()
+    empty = {name: Detections.empty() for name in dets}
+    labels = label_markers(empty, cams, LAYOUT)
+    assert np.isnan(labels.uv_px).all() and (labels.confidence == 0).all()
+    assert len(labels.flagged) == 56
+
+
+def test_a_view_without_detections_is_an_input_error():
+    _, _, dets, cams = scene()
+    del dets["right"]
+    with pytest.raises(InputError, match="right"):
+        label_markers(dets, cams, LAYOUT)
