@@ -8,6 +8,8 @@
       sentences/<name>/front.mp4 left.mp4 right.mp4 sentence.toml   optional
       face_mesh.ply                    optional: the speaker's neutral head mesh (canonical head
                                        frame, mm), copied into the database for the preview
+      grouping.csv                     optional: the operator's phone-to-viseme grouping
+      work/                            the build's working folder (pipelines/workspace.py)
 
 :func:`open_capture` checks the structure (not the videos' contents: see
 :func:`check_views`) and returns a :class:`Capture`.  Every problem is an

@@ -1,0 +1,68 @@
+"""What ``workbench build`` tells the operator: per camera reprojection RMS, per
+take tracked fraction, flagged markers, and what to look at."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: A take whose measured fraction of visible marker-frames is below this gets a "look at" line.
+LOW_TRACKED_FRACTION = 0.95
+#: A calibration RMS above this (px) gets a "look at" line.
+HIGH_CALIBRATION_RMS_PX = 0.8
+
+
+@dataclass
+class TakeReport:
+    """One unit or sentence after the build.
+
+    ``tracked_fraction``: share of (frame, marker) entries with a triangulated
+    3D point; ``flagged``: (marker, reason) pairs the operator should check.
+    """
+
+    kind: str
+    name: str
+    frames: int
+    tracked_fraction: float
+    reprojection_rms_px: float
+    rigid_residual_mm: float
+    flagged: list[tuple[str, str]] = field(default_factory=list)
+    skipped_steps: list[str] = field(default_factory=list)
+
+
+@dataclass
+class BuildReport:
+    database: str
+    camera_rms_px: dict[str, float]
+    takes: list[TakeReport]
+    warnings: list[str] = field(default_factory=list)
+    missing_visemes: list[str] = field(default_factory=list)
+
+    def look_at(self) -> list[str]:
+        """The operator's to-do list, worst first."""
+        todo = []
+        for cam, rms in self.camera_rms_px.items():
+            if rms > HIGH_CALIBRATION_RMS_PX:
+                todo.append(f"calibration of {cam}: RMS {rms:.2f} px is high; record the board video again")
+        for t in sorted(self.takes, key=lambda t: t.tracked_fraction):
+            if t.tracked_fraction < LOW_TRACKED_FRACTION:
+                todo.append(f"{t.kind} {t.name}: only {t.tracked_fraction:.0%} of marker-frames measured; "
+                            "open it in workbench gui and fix the tracks")
+            for marker, reason in t.flagged[:5]:
+                todo.append(f"{t.kind} {t.name}: {marker}: {reason}")
+        todo.extend(self.warnings)
+        return todo
+
+    def text(self) -> str:
+        lines = [f"database: {self.database}", "calibration (reprojection RMS):"]
+        lines += [f"  {cam:<8} {rms:6.3f} px" for cam, rms in self.camera_rms_px.items()]
+        lines.append(f"{'take':<18} {'frames':>6} {'tracked':>8} {'reproj px':>9} {'rigid mm':>8}  flagged")
+        for t in self.takes:
+            lines.append(f"{t.kind[0]}:{t.name:<16} {t.frames:>6} {t.tracked_fraction:>8.1%} "
+                         f"{t.reprojection_rms_px:>9.3f} {t.rigid_residual_mm:>8.3f}  {len(t.flagged)}")
+        if self.missing_visemes:
+            lines.append(f"visemes without a recorded unit ({len(self.missing_visemes)}): "
+                         + ", ".join(self.missing_visemes[:12]) + (" ..." if len(self.missing_visemes) > 12 else ""))
+        todo = self.look_at()
+        lines.append("look at:" if todo else "look at: nothing; every take is fully measured")
+        lines += [f"  - {item}" for item in todo]
+        return "\n".join(lines)

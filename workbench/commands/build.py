@@ -1,0 +1,54 @@
+"""``workbench build CAPTURE -o DB.h5``: every step, capture folder to viseme database."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "build"
+HELP = "calibrate, label, track, triangulate and normalize a capture, and write the viseme database"
+DESCRIPTION = (
+    "Runs every step on every unit and sentence of a capture folder, skipping steps whose results in the "
+    "working folder (CAPTURE/work, or --work) are up to date, writes the HDF5 viseme database (temporary "
+    "file, then rename) and prints a report: reprojection RMS per camera, tracked fraction per take, "
+    "flagged markers and what to look at."
+)
+
+
+def register(p) -> None:
+    p.add_argument("capture", type=Path, help="the capture folder (holds capture.toml)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the database to write (.h5)")
+    p.add_argument("--work", type=Path, default=None, help="working folder (default: CAPTURE/work)")
+    p.add_argument("--jobs", type=int, default=1, help="takes processed in parallel processes (default 1)")
+    p.add_argument("--units", default=None, help="comma-separated units to build (default: all)")
+    p.add_argument("--tracker", choices=["ssd", "lk"], default="ssd",
+                   help="2D tracker: ssd (SSD block matching, eq. 1, sub-pixel and drift-free; default) or "
+                        "lk (OpenCV pyramidal Lucas-Kanade, for comparison)")
+    p.add_argument("--grouping", type=Path, default=None,
+                   help="phone-to-viseme grouping CSV (default: CAPTURE/grouping.csv if present, else the "
+                        "built-in 105-viseme grouping)")
+    p.add_argument("--scale", choices=["none", "mouth_width", "rigid_span"], default="none",
+                   help="scale normalization across speakers (default none)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    from db.errors import InputError
+    from pipelines.build import BuildSettings, run_build
+    from pipelines.take_steps import TrackerSettings
+    from workbench.progress_cli import TqdmProgress
+
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be at least 1 (got {args.jobs})")
+    if args.output.suffix not in (".h5", ".hdf5"):
+        raise InputError(f"the database name {args.output} should end in .h5")
+    settings = BuildSettings(tracker=TrackerSettings(args.tracker), scale_normalization=args.scale,
+                             jobs=args.jobs)
+    units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
+    progress = TqdmProgress(disable=args.quiet)
+    try:
+        report = run_build(args.capture, args.output, work_dir=args.work, settings=settings, units=units,
+                           grouping_csv=args.grouping, progress=progress)
+    finally:
+        progress.close()
+    print(report.text())
+    return 0
