@@ -1,0 +1,140 @@
+"""Test-only: a tiny capture with a working folder, for the session and GUI tests.
+
+:func:`make_tiny_capture` writes a complete capture folder (CONTRACT.md section 1) whose units are
+the paper56 markers of a head 600 mm in front of three known cameras, the jaw opening and closing:
+``capture.toml``, ``units/<name>/{front,left,right}.mp4`` (dark discs on grey skin, rendered by
+``tests/pipelines/blobvideo.py``), and the build's working folder ``work/`` as the build would
+leave it after tracking and triangulation (``calibration.json``, ``tracks.npz``, ``points.npz``,
+``labels.json``).  The returned :class:`TinyCapture` holds the truth.
+
+:func:`no_leaked_widgets` is the pyvistaqt-style fixture: a test that leaves a top-level Qt
+widget alive fails.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from db.layout import load_layout
+from pipelines.cameras import Camera, CameraSet
+from pipelines.workspace import Workspace
+from tests.pipelines.blobvideo import BlobScene, write_blob_video
+
+CAMERAS = ("front", "left", "right")
+SIZE_PX = (320, 240)
+FOCAL_PX = 700.0
+HEAD_DISTANCE_MM = 600.0
+SIDE_ANGLE_DEG = 30.0
+JAW_OPEN_MM = 6.0
+#: The gap written into the tracks: marker GAP_MARKER missing in the front view, frames GAP_FRAMES.
+GAP_MARKER = 3
+GAP_FRAMES = (4, 6)
+
+
+@dataclass
+class TinyCapture:
+    root: Path
+    cameras: CameraSet
+    names: tuple[str, ...]
+    xyz_mm: dict[str, np.ndarray]  # unit -> (F, K, 3) world truth
+    uv_px: dict[str, np.ndarray]  # unit -> (C, F, K, 2) truth pixels
+
+    @property
+    def workspace(self) -> Workspace:
+        return Workspace.for_capture(self.root)
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def tiny_cameras() -> CameraSet:
+    """Front camera at the world origin; left/right turned by :data:`SIDE_ANGLE_DEG` towards the head."""
+    K = np.array([[FOCAL_PX, 0, SIZE_PX[0] / 2], [0, FOCAL_PX, SIZE_PX[1] / 2], [0, 0, 1]])
+    target = np.array([0.0, 30.0, HEAD_DISTANCE_MM - 80.0])
+    cams = []
+    for name, angle in zip(CAMERAS, (0.0, -SIDE_ANGLE_DEG, SIDE_ANGLE_DEG)):
+        R = _rot_y(angle)
+        centre = target - R.T @ np.array([0, 0, target[2]])
+        cams.append(Camera(name, K, np.zeros(5), R, -R @ centre, SIZE_PX))
+    return CameraSet(tuple(cams))
+
+
+def head_motion(frames: int) -> np.ndarray:
+    """(F, K, 3) world marker positions: neutral face, the lower face opening by up to JAW_OPEN_MM."""
+    layout = load_layout("paper56")
+    head = layout.neutral_mm
+    world = np.stack([head[:, 0], -head[:, 1] + 30.0, HEAD_DISTANCE_MM - head[:, 2]], axis=1)
+    lower = head[:, 1] < -70.0
+    t = np.arange(frames)
+    opening = JAW_OPEN_MM * np.sin(np.pi * t / max(frames - 1, 1))
+    xyz = np.repeat(world[None], frames, axis=0)
+    xyz[:, lower, 1] += opening[:, None]
+    return xyz
+
+
+def make_tiny_capture(root: Path, units: tuple[str, ...] = ("ba", "ma"), frames: int = 12,
+                      tracked: bool = True) -> TinyCapture:
+    """Write the capture (and, when ``tracked``, its working folder) under ``root``."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "capture.toml").write_text(
+        'speaker = "T01"\nfps = 25.0\ncameras = ["front", "left", "right"]\nlayout = "paper56"\n'
+        '[board]\ntype = "charuco"\nsquares_x = 7\nsquares_y = 5\nsquare_mm = 20.0\nmarker_mm = 15.0\n'
+        'dictionary = "DICT_4X4_50"\n', encoding="utf-8")
+    cams = tiny_cameras()
+    names = tuple(load_layout("paper56").names)
+    ws = Workspace.for_capture(root)
+    out = TinyCapture(root, cams, names, {}, {})
+    for u, unit in enumerate(units):
+        folder = root / "units" / unit
+        folder.mkdir(parents=True, exist_ok=True)
+        xyz = head_motion(frames)
+        uv = cams.project(xyz)  # (C, F, K, 2)
+        for c, cam in enumerate(CAMERAS):
+            scene = BlobScene(uv[c], np.ones(uv.shape[1:3], bool), SIZE_PX, diameter_px=4.0)
+            write_blob_video(folder / f"{cam}.mp4", scene, seed=u * 10 + c)
+        out.xyz_mm[unit], out.uv_px[unit] = xyz, uv
+        if tracked:
+            _write_work(ws, unit, cams, names, xyz, uv, seed=u)
+    if tracked:
+        cams.save(ws.calibration_path)
+    return out
+
+
+def _write_work(ws: Workspace, unit: str, cams: CameraSet, names, xyz, uv, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    folder = ws.take_dir("unit", unit)
+    tracked = uv + rng.normal(0, 0.1, uv.shape)
+    conf = rng.uniform(0.8, 1.0, uv.shape[:3])
+    tracked[0, GAP_FRAMES[0]:GAP_FRAMES[1] + 1, GAP_MARKER] = np.nan
+    conf[0, GAP_FRAMES[0]:GAP_FRAMES[1] + 1, GAP_MARKER] = 0.0
+    conf[1, :, 7] = 0.3  # one doubtful marker in the left view
+    ws.save_arrays(folder / "tracks.npz", "test", uv_px=tracked, confidence=conf,
+                   cameras=np.array(CAMERAS), marker_names=np.array(names))
+    err = np.full(xyz.shape[:2], 0.15)
+    ws.save_arrays(folder / "points.npz", "test", xyz_mm=xyz, reproj_err_px=err,
+                   used=np.ones(uv.shape[:3], bool))
+    ws.save_json(folder / "labels.json", "test",
+                 {"flagged": [[names[7], "low confidence in left"]], "confidence": [0.9] * len(names)})
+
+
+@pytest.fixture
+def no_leaked_widgets(qapp):
+    """Fail a test that leaves a top-level widget alive (close and delete what you open)."""
+    from PySide6.QtWidgets import QApplication
+
+    before = {id(w) for w in QApplication.topLevelWidgets()}
+    yield
+    from PySide6.QtCore import QCoreApplication, QEvent
+
+    for _ in range(3):
+        QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+        QCoreApplication.processEvents()
+    leaked = [w for w in QApplication.topLevelWidgets() if id(w) not in before and w.isVisible()]
+    assert not leaked, f"test left top-level widgets open: {[type(w).__name__ for w in leaked]}"

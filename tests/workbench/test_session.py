@@ -1,0 +1,183 @@
+"""The Qt-free session model: commands do/undo/redo, the journal, reopen, re-track, observers."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from tests.workbench.gui_capture import GAP_FRAMES, GAP_MARKER, make_tiny_capture
+from workbench.session import (
+    CaptureSession,
+    FillGap,
+    MarkNotVisible,
+    MoveMarker,
+    Retrack,
+    SwapMarkers,
+    UnitSession,
+)
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny") / "capture"
+    return make_tiny_capture(root)
+
+
+@pytest.fixture
+def tiny(template, tmp_path):
+    root = tmp_path / "capture"
+    shutil.copytree(template.root, root)
+    template.root, saved = root, template.root
+    yield template
+    template.root = saved
+
+
+def test_open_loads_tracks_points_and_flags(tiny):
+    s = UnitSession.open(tiny.root, "ba")
+    assert s.has_tracks and s.has_points
+    assert s.frames == 12 and s.camera_names == ("front", "left", "right") and len(s.marker_names) == 56
+    assert np.isnan(s.tracks.uv_px[0, GAP_FRAMES[0], GAP_MARKER]).all()
+    assert s.flagged == [(s.marker_names[7], "low confidence in left")]
+    np.testing.assert_allclose(s.reprojected_px(5), tiny.uv_px["ba"][:, 5], atol=1e-6)
+
+
+def test_move_undo_redo_and_reopen_finds_the_edit(tiny):
+    s = UnitSession.open(tiny.root, "ba")
+    events = []
+    s.subscribe(events.append)
+    before = s.tracks.uv_px[1, 3, 10].copy()
+    cmd = MoveMarker(cam=1, frame=3, marker=10, uv_px=(100.5, 80.25))
+    cmd.do(s)
+    assert tuple(s.tracks.uv_px[1, 3, 10]) == (100.5, 80.25) and s.tracks.edited[1, 3, 10] == 1
+    assert events[-1].kind == "tracks" and events[-1].frames.tolist() == [3] and events[-1].markers.tolist() == [10]
+    cmd.undo(s)
+    np.testing.assert_array_equal(s.tracks.uv_px[1, 3, 10], before)
+    cmd.do(s)  # redo
+    assert s.tracks.uv_px[1, 3, 10, 0] == 100.5
+    lines = (s.folder / "edits.jsonl").read_text().splitlines()
+    assert [json.loads(line)["op"] for line in lines] == ["do", "undo", "redo"]
+    again = UnitSession.open(tiny.root, "ba")
+    assert tuple(again.tracks.uv_px[1, 3, 10]) == (100.5, 80.25)
+    assert len(again.history) == 1 and again.history[0].label == cmd.label
+    again.undo()
+    np.testing.assert_array_equal(again.tracks.uv_px[1, 3, 10], before)
+
+
+def test_fill_gap_interpolates_close_to_truth(tiny):
+    s = UnitSession.open(tiny.root, "ba")
+    FillGap(cam=0, marker=GAP_MARKER, first=GAP_FRAMES[0] - 1, last=GAP_FRAMES[1] + 1).do(s)
+    gap = slice(GAP_FRAMES[0], GAP_FRAMES[1] + 1)
+    filled = s.tracks.uv_px[0, gap, GAP_MARKER]
+    assert np.isfinite(filled).all()
+    assert np.abs(filled - tiny.uv_px["ba"][0, gap, GAP_MARKER]).max() < 0.5
+    assert (s.tracks.edited[0, gap, GAP_MARKER] == 1).all()
+
+
+def test_not_visible_and_swap_are_exactly_undone(tiny):
+    s = UnitSession.open(tiny.root, "ba")
+    original = s.tracks.uv_px.copy()
+    hide = MarkNotVisible(cam=2, marker=5, first=8, last=2)
+    hide.do(s)
+    assert np.isnan(s.tracks.uv_px[2, 2:9, 5]).all() and np.isfinite(s.tracks.uv_px[2, 9, 5]).all()
+    swap = SwapMarkers(marker_a=0, marker_b=1, first=0, last=11)
+    swap.do(s)
+    np.testing.assert_array_equal(s.tracks.uv_px[0, :, 0], original[0, :, 1])
+    with pytest.raises(RuntimeError):
+        hide.undo(s)  # undo is last-in first-out
+    swap.undo(s)
+    hide.undo(s)
+    np.testing.assert_array_equal(s.tracks.uv_px, original)
+    assert s.tracks.edited.sum() == 0
+
+
+def test_bad_requests_are_input_errors(tiny):
+    s = UnitSession.open(tiny.root, "ba")
+    with pytest.raises(InputError, match="no missing frames"):
+        FillGap(cam=1, marker=0, first=0, last=5).do(s)
+    with pytest.raises(InputError, match="two different markers"):
+        SwapMarkers(marker_a=2, marker_b=2, first=0, last=3).do(s)
+    with pytest.raises(InputError, match="frame out of range"):
+        MoveMarker(cam=0, frame=40, marker=0, uv_px=(1.0, 2.0)).do(s)
+    with pytest.raises(InputError, match="nothing to undo"):
+        s.undo()
+    assert not (s.folder / "edits.jsonl").exists()
+
+
+def test_history_is_bounded(tiny):
+    s = UnitSession.open(tiny.root, "ba", max_history=3)
+    for f in range(5):
+        MoveMarker(cam=0, frame=f, marker=0, uv_px=(50.0 + f, 60.0)).do(s)
+    for _ in range(3):
+        s.undo()
+    assert not s.can_undo and s.tracks.uv_px[0, 1, 0, 0] == 51.0
+
+
+def test_untracked_unit_can_be_watched_not_edited(template, tmp_path):
+    tiny = make_tiny_capture(tmp_path / "raw", units=("da",), frames=6, tracked=False)
+    s = UnitSession.open(tiny.root, "da")
+    assert not s.has_tracks and s.frames == 6 and np.isnan(s.tracks.uv_px).all()
+    with pytest.raises(InputError, match="not tracked yet"):
+        MoveMarker(cam=0, frame=1, marker=0, uv_px=(5.0, 5.0)).do(s)
+    cs = CaptureSession.open(tiny.root)
+    assert cs.status("da").state == "not run"
+
+
+def test_capture_statuses_name_the_worst_problems(tiny):
+    cs = CaptureSession.open(tiny.root)
+    st = cs.statuses()
+    assert set(st) == {"ba", "ma"}
+    assert st["ba"].state in ("flagged", "tracked")
+    assert any("low confidence" in p for p in st["ba"].problems)
+    cs.select("ba")
+    MoveMarker(cam=0, frame=0, marker=0, uv_px=(5.0, 5.0)).do(cs.current)
+    assert cs.status("ba").state == "fixed"
+
+
+def test_retrack_forward_recovers_from_a_fix(tiny):
+    pytest.importorskip("pipelines.tracking.ssd")
+    s = UnitSession.open(tiny.root, "ba")
+    truth = tiny.uv_px["ba"][1, :, 20]
+    # simulate a drifted track from frame 3 on, then the operator's fix at frame 3
+    from pipelines.edits import replace_range
+
+    drift = replace_range(s.tracks, 1, 20, np.arange(3, 12), truth[3:] + 4.0, np.full(9, 0.9), "drift")
+    s.push_edit(drift)
+    MoveMarker(cam=1, frame=3, marker=20, uv_px=tuple(truth[3])).do(s)
+    progress = []
+    cmd = Retrack(cam=1, frame=3, markers=(20,), direction=1)
+    cmd.do(s, progress=lambda *a: progress.append(a))
+    assert progress and np.abs(s.tracks.uv_px[1, 4:, 20] - truth[4:]).max() < 1.0
+    assert "re-track" in cmd.label
+    cmd.undo(s)
+    np.testing.assert_allclose(s.tracks.uv_px[1, 4:, 20], truth[4:] + 4.0)
+
+
+def test_retrack_stops_before_the_next_fix(tiny):
+    pytest.importorskip("pipelines.tracking.ssd")
+    s = UnitSession.open(tiny.root, "ba")
+    MoveMarker(cam=0, frame=8, marker=30, uv_px=(10.0, 10.0)).do(s)
+    cmd = Retrack(cam=0, frame=2, markers=(30,), direction=1)
+    cmd.do(s)
+    assert set(cmd.edit.frame.tolist()) <= set(range(3, 8))
+    assert tuple(s.tracks.uv_px[0, 8, 30]) == (10.0, 10.0)
+    back = Retrack(cam=0, frame=5, markers=(30,), direction=-1)
+    back.do(s)
+    assert set(back.edit.frame.tolist()) <= set(range(0, 5))
+
+
+def test_edit_retriangulates_the_touched_frame(tiny):
+    pytest.importorskip("pipelines.triangulation")
+    s = UnitSession.open(tiny.root, "ba")
+    seen = []
+    s.subscribe(seen.append)
+    truth = tiny.xyz_mm["ba"]
+    k = 12
+    uv = s.tracks.uv_px[2, 6, k] + (25.0, 0.0)
+    MoveMarker(cam=2, frame=6, marker=k, uv_px=tuple(uv)).do(s)
+    moved = np.linalg.norm(s.xyz_mm[6, k] - truth[6, k]) if np.isfinite(s.xyz_mm[6, k]).all() else np.inf
+    assert moved > 1.0 or not s.used[2, 6, k]  # the point moved, or the bad view was rejected
+    assert np.allclose(s.xyz_mm[5], truth[5])  # untouched frames keep their points

@@ -1,0 +1,363 @@
+"""The operator's main window: menus, the unit list, and the tabs.
+
+Tabs (``--tab`` names): ``tracks`` (three views + timeline + fixing), ``3d``, ``visemes``
+(grouping editor), ``export``, ``preview``.  Long steps run in :class:`StepRunner` with the
+progress bar and Cancel in the status bar; a failure shows its ``error:`` text in the red banner
+above the tabs (never a modal box, never a crash).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import Qt, QTimer
+from PySide6.QtGui import QAction, QKeySequence, QUndoStack
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QMainWindow,
+    QProgressBar,
+    QPushButton,
+    QSplitter,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from db.errors import InputError
+from workbench.gui.export_tab import ExportTab
+from workbench.gui.grouping_editor import GroupingEditor
+from workbench.gui.help import SHORTCUTS, ShortcutsDialog
+from workbench.gui.preview_tab import PreviewTab
+from workbench.gui.tracks_tab import TracksTab
+from workbench.gui.units_panel import UnitsPanel
+from workbench.gui.view3d import View3D
+from workbench.gui.worker import StepRunner
+from workbench.session import CaptureSession
+from workbench.session import steps as gui_steps
+
+TAB_NAMES = ("tracks", "3d", "visemes", "export", "preview")
+#: The unit statuses are read this long after a capture opens, so the first unit shows first.
+STATUS_DELAY_MS = 100
+
+
+class ErrorBanner(QWidget):
+    """The red ``error: ...`` line above the tabs, with a Dismiss button."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.label = QLabel()
+        self.label.setWordWrap(True)
+        self.label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.setStyleSheet("background:#7a1010; color:white; padding:3px;")
+        dismiss = QPushButton("Dismiss")
+        dismiss.clicked.connect(self.hide)
+        row = QHBoxLayout(self)
+        row.setContentsMargins(4, 2, 4, 2)
+        row.addWidget(self.label, 1)
+        row.addWidget(dismiss)
+        self.hide()
+
+    def show_error(self, message: str) -> None:
+        self.label.setText(f"error: {message}")
+        self.show()
+
+
+class MainWindow(QMainWindow):
+    """``MainWindow(capture=None, work_dir=None)``; ``open_capture(path)`` opens one later."""
+
+    def __init__(self, capture: str | Path | None = None, work_dir: str | Path | None = None, tracker=None):
+        super().__init__()
+        self.setWindowTitle("Viseme Workbench")
+        self.resize(1500, 920)
+        self.work_dir, self.tracker = work_dir, tracker
+        self.session: CaptureSession | None = None
+        self.errors: list[str] = []
+        self.runner = StepRunner(self)
+        self.status_runner = StepRunner(self)
+        self.undo_stack = QUndoStack(self)
+        self.undo_stack.setUndoLimit(0)  # the session bounds the history itself
+        self.banner = ErrorBanner()
+        self.units = UnitsPanel()
+        self.units.setMinimumWidth(280)
+        self.units.unit_selected.connect(self.select_unit)
+        self.tracks = TracksTab(self.undo_stack, self.runner)
+        self.tracks.error.connect(self.show_error)
+        self.tracks.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
+        self.tracks.frame_changed.connect(lambda f: self._update_3d())
+        self.view3d = View3D()
+        self.grouping = GroupingEditor()
+        self.grouping.error.connect(self.show_error)
+        self.export = ExportTab(self.runner)
+        self.export.error.connect(self.show_error)
+        self.export.build_requested.connect(self.build_database)
+        self.preview = PreviewTab(self.runner)
+        self.preview.error.connect(self.show_error)
+        self.tabs = QTabWidget()
+        for widget, title in ((self.tracks, "Tracks"), (self.view3d, "3D"), (self.grouping, "Visemes"),
+                              (self.export, "Export"), (self.preview, "Preview")):
+            self.tabs.addTab(widget, title)
+        self.tabs.currentChanged.connect(lambda i: self._update_3d())
+        split = QSplitter(Qt.Orientation.Horizontal)
+        split.addWidget(self.units)
+        split.addWidget(self.tabs)
+        split.setStretchFactor(1, 4)
+        split.setSizes([300, 1200])
+        central = QWidget()
+        col = QVBoxLayout(central)
+        col.setContentsMargins(2, 2, 2, 2)
+        col.addWidget(self.banner)
+        col.addWidget(split, 1)
+        self.setCentralWidget(central)
+        self._build_status_bar()
+        self.actions: dict[str, QAction] = {}
+        self._build_menus()
+        self.runner.started.connect(self._job_started)
+        self.runner.progress.connect(self._job_progress)
+        self.runner.failed.connect(lambda label, msg: self.show_error(f"{label}: {msg}"))
+        self.runner.cancelled.connect(lambda label: self.statusBar().showMessage(f"{label}: cancelled", 8000))
+        self.runner.finished.connect(lambda label, _: self.statusBar().showMessage(f"{label}: done", 8000))
+        self.runner.idle.connect(self._job_idle)
+        if capture is not None:
+            self.open_capture(capture)
+
+    # -- chrome -----------------------------------------------------------------------------------
+    def _build_status_bar(self) -> None:
+        self.job_label = QLabel("")
+        self.progress_bar = QProgressBar()
+        self.progress_bar.setMaximumWidth(320)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.clicked.connect(self.runner.cancel)
+        for w in (self.job_label, self.progress_bar, self.cancel_button):
+            self.statusBar().addPermanentWidget(w)
+            w.hide()
+
+    def _action(self, name: str, text: str, slot, menu) -> QAction:
+        key = dict((n, k) for n, k, _ in SHORTCUTS).get(name)
+        action = QAction(text, self)
+        if key:
+            action.setShortcut(QKeySequence(key))
+        action.triggered.connect(lambda checked=False: slot())
+        menu.addAction(action)
+        self.addAction(action)  # shortcuts work whatever has focus in the window
+        self.actions[name] = action
+        return action
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file = bar.addMenu("&File")
+        self._action("open", "&Open capture...", self._ask_open, file)
+        self._action("screenshot", "Save &screenshot...", self._ask_screenshot, file)
+        file.addSeparator()
+        quit_action = QAction("&Quit", self, shortcut=QKeySequence.StandardKey.Quit)
+        quit_action.triggered.connect(self.close)
+        file.addAction(quit_action)
+        edit = bar.addMenu("&Edit")
+        for name, maker in (("undo", self.undo_stack.createUndoAction), ("redo", self.undo_stack.createRedoAction)):
+            action = maker(self, "&Undo" if name == "undo" else "&Redo")
+            action.setShortcut(QKeySequence(dict((n, k) for n, k, _ in SHORTCUTS)[name]))
+            edit.addAction(action)
+            self.addAction(action)
+            self.actions[name] = action
+        edit.addSeparator()
+        t = self.tracks
+        self._action("fill", "&Fill gap", t.fill_gap, edit)
+        self._action("hide", "Mark &not visible", t.mark_not_visible, edit)
+        self._action("retrack_forward", "Re-&track forward", lambda: t.retrack(1), edit)
+        self._action("retrack_backward", "Re-track &backward", lambda: t.retrack(-1), edit)
+        self._action("swap", "&Swap markers", t.swap, edit)
+        view = bar.addMenu("&View")
+        self._action("prev_frame", "&Previous frame", lambda: t.timeline.step(-1), view)
+        self._action("next_frame", "&Next frame", lambda: t.timeline.step(1), view)
+        self._action("play", "Play / &pause", t.timeline.toggle_play, view)
+        self._action("zoom_in", "Zoom &in", lambda: t.zoom(1.25), view)
+        self._action("zoom_out", "Zoom &out", lambda: t.zoom(0.8), view)
+        self._action("fit", "&Fit", t.fit_views, view)
+        self._action("next_unit", "Next &unit", lambda: self._step_unit(1), view)
+        self._action("prev_unit", "Previous u&nit", lambda: self._step_unit(-1), view)
+        build = bar.addMenu("&Build")
+        self._action("calibrate", "&Calibrate the cameras", self.calibrate, build)
+        self._action("take", "&Label, track and triangulate the selected take", self.process_take, build)
+        self._action("build", "&Build the whole database", self.build_database, build)
+        self._action("cancel", "Ca&ncel the running step", self.runner.cancel, build)
+        help_menu = bar.addMenu("&Help")
+        self._action("shortcuts", "&Keyboard shortcuts", self.show_shortcuts, help_menu)
+
+    def show_error(self, message: str) -> None:
+        self.errors.append(message)
+        self.banner.show_error(message)
+
+    def show_shortcuts(self) -> ShortcutsDialog:
+        dialog = ShortcutsDialog(self)
+        dialog.show()
+        return dialog
+
+    def select_tab(self, name: str) -> None:
+        if name not in TAB_NAMES:
+            raise InputError(f"unknown tab {name!r}: use one of {', '.join(TAB_NAMES)}")
+        self.tabs.setCurrentIndex(TAB_NAMES.index(name))
+
+    # -- capture and units ------------------------------------------------------------------------
+    def _ask_open(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Open a capture folder (the one with capture.toml)")
+        if path:
+            self.open_capture(path)
+
+    def open_capture(self, path: str | Path) -> bool:
+        try:
+            session = CaptureSession.open(path, self.work_dir, tracker=self.tracker)
+        except InputError as exc:
+            self.show_error(str(exc))
+            return False
+        self.session = session
+        self.setWindowTitle(f"Viseme Workbench - {session.capture.speaker} - {session.root}")
+        kinds = {n: t.kind for n, t in session.takes.items()}
+        self.units.set_takes(list(session.takes), kinds)
+        self.grouping.set_capture(session.capture)
+        self.export.set_capture(session, self.grouping)
+        self.preview.set_capture(session)
+        if session.takes:
+            self.units.select(next(iter(session.takes)))
+        QTimer.singleShot(STATUS_DELAY_MS, self.refresh_statuses)  # after the first unit is on screen
+        return True
+
+    def refresh_statuses(self) -> None:
+        """Read every take's status in the background and fill the unit list as they arrive."""
+        session = self.session
+        if session is None or self.status_runner.busy:
+            return
+
+        def job(progress):
+            names = list(session.takes)
+            out = {}
+            for i, name in enumerate(names):
+                progress("reading unit status", i, len(names))
+                out[name] = session.status(name)
+            return out
+
+        def done(statuses):
+            for name, status in statuses.items():
+                self.units.set_status(name, status)
+            self.export.set_statuses(statuses)
+
+        self.status_runner.run("status", job, done)
+
+    def select_unit(self, name: str) -> None:
+        if self.session is None:
+            return
+        if self.runner.busy and self.runner.label and self.runner.label.startswith("re-track"):
+            self.show_error("wait for the re-track to finish before switching units")
+            return
+        try:
+            unit = self.session.select(name)
+        except InputError as exc:
+            self.show_error(str(exc))
+            self.tracks.set_session(None)
+            return
+        self.tracks.set_session(unit)
+        self._update_3d()
+
+    def _step_unit(self, delta: int) -> None:
+        names = self.units.visible_names()
+        if not names:
+            return
+        current = self.units.selected
+        i = names.index(current) + delta if current in names else 0
+        self.units.select(names[max(0, min(i, len(names) - 1))])
+
+    def _update_3d(self) -> None:
+        unit = self.session.current if self.session else None
+        if unit is None or self.tabs.currentWidget() is not self.view3d:
+            return
+        f = self.tracks.frame
+        self.view3d.show_points(unit.xyz_mm[f], unit.reproj_err_px[f], unit.capture.layout,
+                                f"{unit.name} frame {f}:")
+
+    # -- build steps ------------------------------------------------------------------------------
+    def _run(self, label: str, job, reload: bool = True) -> bool:
+        if self.session is None:
+            self.show_error("open a capture first (File > Open)")
+            return False
+        if self.runner.busy:
+            self.show_error(f"'{self.runner.label}' is still running: wait or Cancel it")
+            return False
+
+        def done(result):
+            if reload:
+                self._reload_current()
+                self.refresh_statuses()
+            self.export.show_result(label, result)
+
+        return self.runner.run(label, job, done)
+
+    def calibrate(self) -> bool:
+        root, work = self.session.root if self.session else None, self.work_dir
+        return self._run("calibrate", lambda p: gui_steps.calibrate(root, work, progress=p))
+
+    def process_take(self) -> bool:
+        name = self.units.selected
+        if name is None:
+            self.show_error("pick a unit in the list first")
+            return False
+        root, work = self.session.root, self.work_dir
+        return self._run(f"process {name}", lambda p: gui_steps.process_take(root, name, work, progress=p))
+
+    def build_database(self) -> bool:
+        if self.session is None:
+            self.show_error("open a capture first (File > Open)")
+            return False
+        root, work = self.session.root, self.work_dir
+        out, grouping = self.export.output_path(), self.grouping.saved_path()
+        return self._run("build", lambda p: gui_steps.build_database(root, out, work, grouping_csv=grouping,
+                                                                      progress=p))
+
+    def _reload_current(self) -> None:
+        if self.session and self.session.current is not None:
+            self.select_unit(self.session.current.name)
+
+    def _job_started(self, label: str) -> None:
+        self.job_label.setText(label)
+        self.progress_bar.setRange(0, 0)
+        for w in (self.job_label, self.progress_bar, self.cancel_button):
+            w.show()
+
+    def _job_progress(self, stage: str, done: int, total: int) -> None:
+        self.job_label.setText(stage)
+        if total > 0:
+            self.progress_bar.setRange(0, total)
+            self.progress_bar.setValue(min(done, total))
+        else:
+            self.progress_bar.setRange(0, 0)
+
+    def _job_idle(self) -> None:
+        for w in (self.job_label, self.progress_bar, self.cancel_button):
+            w.hide()
+
+    # -- screenshots and closing ------------------------------------------------------------------
+    def _ask_screenshot(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, "Save a screenshot", "workbench.png", "PNG (*.png)")
+        if path:
+            self.grab().save(path)
+
+    def closeEvent(self, event) -> None:
+        self.runner.cancel()
+        self.runner.wait(10000)
+        self.status_runner.wait(10000)
+        self.tracks.timeline.pause()
+        self.tracks.set_session(None)
+        self.preview.shutdown()
+        self.view3d.close_renderer()
+        super().closeEvent(event)
+
+
+def run_app(capture: str | Path | None = None, work_dir: str | Path | None = None) -> int:
+    """Show the window and run the Qt event loop until it closes; returns the exit status."""
+    import sys
+
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    window = MainWindow(capture, work_dir=work_dir)
+    window.show()
+    return int(app.exec())

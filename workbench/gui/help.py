@@ -1,0 +1,81 @@
+"""Keyboard shortcuts: the one list the menus, Help > Shortcuts and docs/gui.md share."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QDialog, QDialogButtonBox, QHeaderView, QTableWidget, QTableWidgetItem, QVBoxLayout
+
+#: (action id, key sequence, what it does).  Action ids are the MainWindow's action names.
+SHORTCUTS: tuple[tuple[str, str, str], ...] = (
+    ("open", "Ctrl+O", "Open a capture folder"),
+    ("build", "Ctrl+B", "Build the whole database (every step, every unit) in the background"),
+    ("cancel", "Esc", "Cancel the running step"),
+    ("undo", "Ctrl+Z", "Undo the last edit"),
+    ("redo", "Ctrl+Shift+Z", "Redo"),
+    ("prev_frame", "Left", "Previous frame"),
+    ("next_frame", "Right", "Next frame"),
+    ("play", "Space", "Play / pause"),
+    ("fill", "F", "Fill the selected marker's gap by interpolation (timeline range, or the gap here)"),
+    ("hide", "N", "Mark the selected marker not visible (timeline range, or this frame) in the active view"),
+    ("retrack_forward", "T", "Re-track the selected marker forward from this frame"),
+    ("retrack_backward", "Shift+T", "Re-track the selected marker backward from this frame"),
+    ("swap", "S", "Swap the two selected markers (Ctrl+click the second) from this frame on, or in the range"),
+    ("zoom_in", "+", "Zoom the views in"),
+    ("zoom_out", "-", "Zoom the views out"),
+    ("fit", "0", "Fit the views to the window"),
+    ("next_unit", "Ctrl+Down", "Next unit in the list"),
+    ("prev_unit", "Ctrl+Up", "Previous unit in the list"),
+    ("screenshot", "Ctrl+Shift+S", "Save a screenshot of the window"),
+    ("shortcuts", "F1", "This list"),
+)
+#: Mouse gestures, listed with the shortcuts.
+MOUSE: tuple[tuple[str, str], ...] = (
+    ("Click a marker", "Select it (its strip is highlighted on the timeline)"),
+    ("Ctrl+click a marker", "Select a second marker (for Swap)"),
+    ("Drag a marker", "Move it to its right place in this frame (one undoable edit)"),
+    ("Double-click empty space", "Place the selected marker there (a marker not seen in this view)"),
+    ("Wheel", "Zoom under the mouse"),
+    ("Drag empty space / middle button", "Pan"),
+    ("Click / drag on the timeline strips", "Go to a frame and marker / select a frame range"),
+    ("Shift+click on the strips", "Select the range from the current frame"),
+)
+
+
+def key_of(action: str) -> str:
+    for name, key, _ in SHORTCUTS:
+        if name == action:
+            return key
+    raise KeyError(action)
+
+
+def shortcuts_markdown() -> str:
+    """The shortcut table as Markdown (docs/gui.md)."""
+    lines = ["| Keys | Action |", "|---|---|"]
+    lines += [f"| `{key}` | {text} |" for _, key, text in SHORTCUTS]
+    lines += [f"| {gesture} | {text} |" for gesture, text in MOUSE]
+    return "\n".join(lines)
+
+
+class ShortcutsDialog(QDialog):
+    """Help > Shortcuts: keys and mouse gestures in one table."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setWindowTitle("Keyboard shortcuts")
+        rows = [(key, text) for _, key, text in SHORTCUTS] + list(MOUSE)
+        self.table = QTableWidget(len(rows), 2)
+        self.table.setHorizontalHeaderLabels(["Keys / mouse", "Action"])
+        self.table.verticalHeader().setVisible(False)
+        self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        for r, (key, text) in enumerate(rows):
+            self.table.setItem(r, 0, QTableWidgetItem(key))
+            self.table.setItem(r, 1, QTableWidgetItem(text))
+        self.table.horizontalHeader().setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Close)
+        buttons.rejected.connect(self.reject)
+        layout = QVBoxLayout(self)
+        layout.addWidget(self.table)
+        layout.addWidget(buttons)
+        self.resize(640, 560)
+        self.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)

@@ -1,0 +1,119 @@
+"""An opened capture folder: its takes, their status, and the unit being edited (no Qt).
+
+The status of a take comes from :func:`pipelines.build.take_status` (the build decides what
+"tracked", "flagged", "fixed" and "exported" mean).  Until that module is installed the session
+reads the working folder itself with the same vocabulary (:func:`unit_status`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from db.errors import InputError
+from pipelines.capture import Capture, Take, open_capture
+from pipelines.workspace import Workspace
+from workbench.session.unit import LOW_CONFIDENCE, UnitSession
+
+STATES = ("not run", "tracked", "flagged", "fixed", "exported")
+#: A unit is flagged when more than this fraction of its 2D positions are missing.
+MAX_MISSING_FRACTION = 0.05
+#: ... or when a triangulated point's reprojection error exceeds this (pixels).
+MAX_REPROJ_ERR_PX = 2.0
+
+
+@dataclass(frozen=True)
+class UnitStatus:
+    """``state``: one of :data:`STATES`; ``problems``: the worst first, one short line each."""
+
+    state: str
+    problems: list[str] = field(default_factory=list)
+
+
+def unit_status(capture: Capture, workspace: Workspace, take: Take) -> UnitStatus:
+    """The take's status: the build's own verdict when :mod:`pipelines.build` is installed."""
+    try:
+        from pipelines.build import take_status
+    except ImportError:
+        return _status_from_files(workspace, take)
+    status = take_status(capture, workspace, take)
+    return UnitStatus(str(status.state), [str(p) for p in status.problems])
+
+
+def _status_from_files(workspace: Workspace, take: Take) -> UnitStatus:
+    folder = workspace.take_dir(take.kind, take.name)
+    tracks_path = folder / "tracks.npz"
+    if not tracks_path.exists():
+        return UnitStatus("not run", ["not tracked yet"])
+    problems: list[str] = []
+    try:
+        arrays = workspace.load_arrays(tracks_path)
+    except InputError as exc:
+        return UnitStatus("not run", [str(exc)])
+    uv, conf = arrays["uv_px"], arrays["confidence"]
+    missing = float(np.mean(~np.isfinite(uv[..., 0])))
+    low = float(np.mean(conf < LOW_CONFIDENCE))
+    labels = folder / "labels.json"
+    if labels.exists():
+        flagged = workspace.load_json(labels).get("flagged", [])
+        problems += [f"{m}: {r}" for m, r in flagged[:3]]
+        if len(flagged) > 3:
+            problems.append(f"... {len(flagged) - 3} more flagged markers")
+    if missing > MAX_MISSING_FRACTION:
+        problems.append(f"{missing:.0%} of the 2D positions are missing")
+    if low > MAX_MISSING_FRACTION:
+        problems.append(f"{low:.0%} of the 2D positions have low confidence")
+    points = folder / "points.npz"
+    if points.exists():
+        err = workspace.load_arrays(points).get("reproj_err_px")
+        if err is not None and np.isfinite(err).any() and np.nanmax(err) > MAX_REPROJ_ERR_PX:
+            problems.append(f"reprojection error up to {np.nanmax(err):.1f} px")
+    edits_path = folder / "edits.jsonl"
+    if edits_path.exists() and edits_path.stat().st_size > 0:
+        return UnitStatus("fixed", problems)
+    return UnitStatus("flagged" if problems else "tracked", problems)
+
+
+class CaptureSession:
+    """A capture folder opened in the workbench: ``capture``, ``workspace``, ``takes`` (units then
+    sentences, by name) and the :class:`UnitSession` of the selected take (``current``)."""
+
+    def __init__(self, capture: Capture, workspace: Workspace, tracker=None):
+        self.capture = capture
+        self.workspace = workspace
+        self.tracker = tracker
+        self.takes: dict[str, Take] = {**capture.units, **capture.sentences}
+        self.current: UnitSession | None = None
+
+    @classmethod
+    def open(cls, root: str | Path, work_dir: str | Path | None = None, tracker=None) -> CaptureSession:
+        capture = open_capture(root)
+        return cls(capture, Workspace.for_capture(capture.root, work_dir), tracker)
+
+    @property
+    def root(self) -> Path:
+        return self.capture.root
+
+    def status(self, name: str) -> UnitStatus:
+        return unit_status(self.capture, self.workspace, self._take(name))
+
+    def statuses(self, names: Iterable[str] | None = None) -> dict[str, UnitStatus]:
+        return {n: self.status(n) for n in (self.takes if names is None else names)}
+
+    def _take(self, name: str) -> Take:
+        try:
+            return self.takes[name]
+        except KeyError:
+            raise InputError(f"the capture has no unit or sentence {name!r}") from None
+
+    def select(self, name: str) -> UnitSession:
+        """Open take ``name`` for editing (replaying its journal) and make it :attr:`current`."""
+        self.current = UnitSession(self.capture, self.workspace, self._take(name), tracker=self.tracker)
+        return self.current
+
+    def reload(self) -> UnitSession | None:
+        """Re-read the current take from the working folder (after a build step rewrote it)."""
+        return self.select(self.current.name) if self.current is not None else None

@@ -1,0 +1,60 @@
+"""The build steps the GUI can run, as ``job(progress)`` callables (no Qt, no algorithm).
+
+Each wraps :mod:`pipelines.build` so a step started from the GUI does exactly what
+``workbench build`` does, skipping what is up to date (fingerprints), and reports through the one
+progress mechanism.  ``Cancel`` works because the GUI's progress callable raises
+:class:`db.errors.Cancelled`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from db.progress import Progress, silent
+
+#: The steps offered in the Build menu: (id, menu text).
+GUI_STEPS = (
+    ("calibrate", "Calibrate the cameras"),
+    ("take", "Label, track and triangulate the selected take"),
+    ("build", "Build the whole database"),
+)
+
+
+def calibrate(capture_root: str | Path, work_dir: str | Path | None = None, progress: Progress = silent):
+    """Calibrate from the ChArUco videos (``work/calibration.json``); returns the CameraSet."""
+    from pipelines.build import calibrate_capture
+    from pipelines.capture import check_views, open_capture
+    from pipelines.workspace import Workspace
+
+    capture = open_capture(capture_root)
+    check_views(capture.calibration, capture.fps)
+    cameras, _ = calibrate_capture(capture, Workspace.for_capture(capture.root, work_dir), progress)
+    return cameras
+
+
+def process_take(capture_root: str | Path, name: str, work_dir: str | Path | None = None,
+                 progress: Progress = silent) -> str:
+    """Label, track and triangulate one take (each skipped when up to date; the operator's edits are
+    replayed before triangulation).  Returns ``name``."""
+    from pipelines.build import BuildSettings, calibrate_capture
+    from pipelines.build import process_take as build_take
+    from pipelines.capture import check_views, open_capture
+    from pipelines.workspace import Workspace
+
+    capture = open_capture(capture_root)
+    take = capture.units.get(name) or capture.sentences[name]
+    check_views(take, capture.fps)
+    ws = Workspace.for_capture(capture.root, work_dir)
+    _, calib_fp = calibrate_capture(capture, ws, progress)
+    build_take(str(capture.root), str(ws.root), take.kind, take.name, BuildSettings().tracker, calib_fp, progress)
+    return name
+
+
+def build_database(capture_root: str | Path, out_db: str | Path, work_dir: str | Path | None = None,
+                   units: list[str] | None = None, grouping_csv: str | Path | None = None,
+                   progress: Progress = silent):
+    """Every step, capture to database (``workbench build``); returns the BuildReport."""
+    from pipelines.build import run_build
+
+    return run_build(capture_root, out_db, work_dir=work_dir, units=units, grouping_csv=grouping_csv,
+                     progress=progress)

@@ -1,0 +1,313 @@
+"""One take opened for fixing: tracks, points, undo history, observers (no Qt).
+
+:class:`UnitSession` loads the tracker's output (``work/units/<name>/tracks.npz``), replays the
+operator's journal (``edits.jsonl``, :class:`pipelines.edits.EditLog`) on top, and loads the
+triangulated points (``points.npz``) and the cameras (``calibration.json``) when the build has made
+them.  Every edit goes through :meth:`UnitSession.push_edit` / :meth:`undo_edit` /
+:meth:`redo_edit`, which journal first (fsynced, so a crash loses nothing), then change the arrays,
+re-triangulate the touched frames and tell the subscribers (plain callables: the model never knows a
+widget).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from db.errors import InputError
+from pipelines.capture import Capture, Take
+from pipelines.edits import OPERATOR_CONFIDENCE, Edit, EditLog, TrackSet
+from pipelines.video import probe_video
+from pipelines.workspace import Workspace
+
+#: Undo depth kept in memory (napari-style bounded history); the journal itself keeps everything.
+MAX_HISTORY = 500
+#: Below this confidence a tracked position is drawn as doubtful and shown on the timeline strip.
+LOW_CONFIDENCE = 0.6
+#: Timeline strip codes (:meth:`UnitSession.strip_codes`).
+STRIP_OK, STRIP_LOW, STRIP_NAN, STRIP_EDITED = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class SessionEvent:
+    """What changed: ``kind`` is ``"tracks"`` (an edit, undo or redo; ``points`` follow in the same
+    event), ``"history"`` (undo/redo availability only) or ``"points"`` (re-triangulated).
+    ``frames`` (n,) and ``markers`` (m,) are the touched indices (sorted, unique)."""
+
+    kind: str
+    frames: np.ndarray
+    markers: np.ndarray
+    label: str = ""
+
+
+Observer = Callable[[SessionEvent], None]
+
+
+def _empty_tracks(cameras: tuple[str, ...], names: tuple[str, ...], frames: int) -> TrackSet:
+    c, k = len(cameras), len(names)
+    return TrackSet(cameras, names, np.full((c, frames, k, 2), np.nan), np.zeros((c, frames, k)))
+
+
+class UnitSession:
+    """The editable state of one take (a unit or a sentence).
+
+    Attributes: ``tracks`` (:class:`TrackSet`: ``uv_px (C, F, K, 2)``, ``confidence (C, F, K)``,
+    ``edited (C, F, K)``), ``xyz_mm (F, K, 3)`` world (NaN = not triangulated), ``reproj_err_px
+    (F, K)``, ``used (C, F, K)``, ``flagged`` (list of (marker name, reason)), ``cameras``
+    (``pipelines.cameras.CameraSet`` or None before calibration).  ``has_tracks`` is False for a take
+    the build has not tracked yet: its videos can be watched but not edited.
+    """
+
+    def __init__(self, capture: Capture, workspace: Workspace, take: Take, *, tracker=None,
+                 max_history: int = MAX_HISTORY):
+        self.capture, self.workspace, self.take = capture, workspace, take
+        self.tracker = tracker
+        self.max_history = max_history
+        self.folder = workspace.take_dir(take.kind, take.name)
+        self.log = EditLog(self.folder / "edits.jsonl")
+        self._observers: list[Observer] = []
+        self._done: list[Edit] = []
+        self._undone: list[Edit] = []
+        self.cameras = self._load_cameras()
+        self._load_tracks()
+        self._load_points()
+        self._load_labels()
+
+    # -- loading ----------------------------------------------------------------------------------
+    @classmethod
+    def open(cls, capture_root: str | Path, take_name: str, work_dir: str | Path | None = None,
+             **kwargs) -> UnitSession:
+        """Open take ``take_name`` (a unit, else a sentence) of the capture at ``capture_root``."""
+        from pipelines.capture import open_capture
+
+        capture = open_capture(capture_root)
+        take = capture.units.get(take_name) or capture.sentences.get(take_name)
+        if take is None:
+            raise InputError(f"the capture has no unit or sentence {take_name!r}: pick one of "
+                             f"{', '.join(list(capture.units)[:8])}")
+        return cls(capture, Workspace.for_capture(capture.root, work_dir), take, **kwargs)
+
+    def _load_cameras(self):
+        path = self.workspace.calibration_path
+        if not path.exists():
+            return None
+        try:
+            from pipelines.cameras import CameraSet
+        except ImportError:
+            return None
+        return CameraSet.load(path)
+
+    def _load_tracks(self) -> None:
+        path = self.folder / "tracks.npz"
+        names = tuple(self.capture.layout.names)
+        cams = tuple(self.capture.cameras)
+        self.has_tracks = path.exists()
+        if not self.has_tracks:
+            first = self.take.videos[cams[0]]
+            frames = probe_video(first).frames if first.exists() else 0
+            self.tracks = _empty_tracks(cams, names, frames)
+            return
+        arrays = self.workspace.load_arrays(path)
+        stored = tuple(str(n) for n in arrays.get("marker_names", names))
+        stored_cams = tuple(str(c) for c in arrays.get("cameras", cams))
+        self.tracks = TrackSet(stored_cams, stored, np.array(arrays["uv_px"], dtype=float),
+                               np.array(arrays["confidence"], dtype=float))
+        self.tracked = self.tracks.copy()
+        done, undone = self.log.replay(self.tracks)
+        self._done, self._undone = done[-self.max_history:], undone[-self.max_history:]
+
+    def _load_points(self) -> None:
+        c, f, k = self.tracks.confidence.shape
+        self.xyz_mm = np.full((f, k, 3), np.nan)
+        self.reproj_err_px = np.full((f, k), np.nan)
+        self.used = np.zeros((c, f, k), dtype=bool)
+        path = self.folder / "points.npz"
+        self.has_points = path.exists()
+        if self.has_points:
+            arrays = self.workspace.load_arrays(path)
+            if arrays["xyz_mm"].shape == self.xyz_mm.shape:
+                self.xyz_mm = np.array(arrays["xyz_mm"], dtype=float)
+                self.reproj_err_px = np.array(arrays.get("reproj_err_px", self.reproj_err_px), dtype=float)
+                if "used" in arrays and arrays["used"].shape == self.used.shape:
+                    self.used = np.array(arrays["used"], dtype=bool)
+        if self._done and self.can_triangulate:
+            # the stored points predate the journal's edits: bring the edited frames up to date
+            frames = np.unique(np.concatenate([e.frame for e in self._done]))
+            self._retriangulate(frames)
+
+    def _load_labels(self) -> None:
+        path = self.folder / "labels.json"
+        self.flagged: list[tuple[str, str]] = []
+        if path.exists():
+            data = self.workspace.load_json(path)
+            self.flagged = [(str(m), str(r)) for m, r in data.get("flagged", [])]
+
+    # -- shape ------------------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.take.name
+
+    @property
+    def frames(self) -> int:
+        return self.tracks.frames
+
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        return self.tracks.cameras
+
+    @property
+    def marker_names(self) -> tuple[str, ...]:
+        return self.tracks.marker_names
+
+    def video_path(self, cam: int | str) -> Path:
+        name = self.camera_names[cam] if isinstance(cam, int) else cam
+        return self.take.videos[name]
+
+    def marker_index(self, name: str) -> int:
+        try:
+            return self.marker_names.index(name)
+        except ValueError:
+            raise InputError(f"unit {self.name} has no marker {name!r}: pick one of the layout's markers") from None
+
+    def require_tracks(self) -> None:
+        if not self.has_tracks:
+            raise InputError(f"unit {self.name} is not tracked yet: run the build's Track step on it first")
+
+    # -- observers --------------------------------------------------------------------------------
+    def subscribe(self, observer: Observer) -> Callable[[], None]:
+        """Call ``observer(event)`` after every change; returns the function that unsubscribes."""
+        self._observers.append(observer)
+        return lambda: self._observers.remove(observer) if observer in self._observers else None
+
+    def _notify(self, event: SessionEvent) -> None:
+        for observer in list(self._observers):
+            observer(event)
+
+    # -- history ----------------------------------------------------------------------------------
+    @property
+    def history(self) -> list[Edit]:
+        """The applied edits, oldest first (what Undo walks back through)."""
+        return list(self._done)
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._done)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._undone)
+
+    def push_edit(self, edit: Edit) -> None:
+        """Journal and apply a new edit; the redo history is cleared (napari/Qt semantics)."""
+        self.require_tracks()
+        if len(edit) == 0:
+            raise InputError("the edit changes nothing: select a marker and a frame range first")
+        self.log.record_do(edit)
+        edit.apply(self.tracks)
+        self._done.append(edit)
+        del self._done[:-self.max_history]
+        self._undone.clear()
+        self._changed(edit)
+
+    def undo_edit(self, edit: Edit | None = None) -> Edit:
+        """Undo the last edit (which must be ``edit`` when given: undo is last-in first-out)."""
+        if not self._done:
+            raise InputError("nothing to undo")
+        if edit is not None and self._done[-1] is not edit:
+            raise RuntimeError(f"undo out of order: {edit.label!r} is not the last edit")
+        edit = self._done[-1]
+        self.log.record_undo()
+        edit.apply(self.tracks, undo=True)
+        self._undone.append(self._done.pop())
+        self._changed(edit)
+        return edit
+
+    def redo_edit(self, edit: Edit | None = None) -> Edit:
+        """Redo the last undone edit (which must be ``edit`` when given)."""
+        if not self._undone:
+            raise InputError("nothing to redo")
+        if edit is not None and self._undone[-1] is not edit:
+            raise RuntimeError(f"redo out of order: {edit.label!r} is not the last undone edit")
+        edit = self._undone[-1]
+        self.log.record_redo()
+        edit.apply(self.tracks)
+        self._done.append(self._undone.pop())
+        self._changed(edit)
+        return edit
+
+    undo = undo_edit
+    redo = redo_edit
+
+    def _changed(self, edit: Edit) -> None:
+        frames = np.unique(edit.frame)
+        if self.can_triangulate:
+            self._retriangulate(frames)
+        self._notify(SessionEvent("tracks", frames, np.unique(edit.marker), edit.label))
+
+    # -- geometry ---------------------------------------------------------------------------------
+    @property
+    def can_triangulate(self) -> bool:
+        return self.cameras is not None and self.has_tracks and _triangulate_fn() is not None
+
+    def _retriangulate(self, frames: np.ndarray) -> None:
+        """Re-triangulate ``frames`` (n,) from the current 2D tracks (pipelines.triangulation)."""
+        triangulate = _triangulate_fn()
+        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras())
+        self.xyz_mm[frames] = result.xyz_mm
+        self.reproj_err_px[frames] = result.reproj_err_px
+        self.used[:, frames] = result.used
+        self.has_points = True
+
+    def _ordered_cameras(self):
+        """The calibration's cameras in the order of the tracks' views."""
+        if list(self.cameras.names) == list(self.camera_names):
+            return self.cameras
+        return type(self.cameras)(tuple(self.cameras.by_name(n) for n in self.camera_names))
+
+    def reprojected_px(self, frame: int) -> np.ndarray:
+        """(C, K, 2) the triangulated points of ``frame`` projected into every view; NaN where there is
+        no point or no calibration."""
+        c, k = len(self.camera_names), len(self.marker_names)
+        out = np.full((c, k, 2), np.nan)
+        if self.cameras is None or not 0 <= frame < self.frames:
+            return out
+        xyz = self.xyz_mm[frame]
+        for ci, name in enumerate(self.camera_names):
+            out[ci] = self.cameras.by_name(name).project(xyz)
+        return out
+
+    def strip_codes(self, cam: int | None = None) -> np.ndarray:
+        """(F, K) uint8 per frame and marker, for the timeline: :data:`STRIP_OK`, :data:`STRIP_LOW`
+        (confidence below :data:`LOW_CONFIDENCE`), :data:`STRIP_NAN` (not seen) or :data:`STRIP_EDITED`
+        (touched by an applied edit), the last winning.  ``cam`` None: the worst over all views."""
+        t = self.tracks
+        sel = slice(None) if cam is None else slice(cam, cam + 1)
+        nan = ~np.isfinite(t.uv_px[sel, ..., 0]).all(axis=0)
+        low = (t.confidence[sel] < LOW_CONFIDENCE).any(axis=0)
+        edited = (t.edited[sel] > 0).any(axis=0)
+        codes = np.full(nan.shape, STRIP_OK, dtype=np.uint8)
+        codes[low] = STRIP_LOW
+        codes[nan] = STRIP_NAN
+        codes[edited] = STRIP_EDITED
+        return codes
+
+    def next_fixed_frame(self, cam: int, marker: int, frame: int, direction: int) -> int | None:
+        """The nearest frame after ``frame`` (in ``direction``) where the operator placed this marker
+        by hand in this view (an edit left it at ``OPERATOR_CONFIDENCE``), or None: a re-track stops
+        there so it never overwrites a fix."""
+        t = self.tracks
+        placed = (t.edited[cam, :, marker] > 0) & (t.confidence[cam, :, marker] == OPERATOR_CONFIDENCE)
+        edited = np.flatnonzero(placed)
+        ahead = edited[edited > frame] if direction > 0 else edited[edited < frame][::-1]
+        return int(ahead[0]) if len(ahead) else None
+
+
+def _triangulate_fn():
+    try:
+        from pipelines.triangulation import triangulate
+    except ImportError:
+        return None
+    return triangulate
