@@ -1,5 +1,6 @@
 # The two commands that do everything on a fresh machine:
-#   make demo   build the sample capture into a database, synthesize a sentence, write a preview video
+#   make demo   build the sample capture into a database, synthesize a sentence with espeak-ng's
+#               timing and audio, write a preview video (all under build/demo/)
 #   make test   lint, check the import layering, run the whole test suite
 # Both create .venv and install the project first.
 
@@ -38,9 +39,15 @@ lint: $(BIN)/.installed
 test: lint
 	QT_QPA_PLATFORM=offscreen $(BIN)/pytest -n 2 -q
 
+DEMO_TEXT := 你好，欢迎使用
+
 demo: $(BIN)/.installed
-	$(BIN)/workbench sample $(DEMO)/capture --units ba,ma,fu,da,gu,ji,zhi,si --sentences 1 --seed 7 --force
-	@echo "demo: capture written to $(DEMO)/capture"
+	@mkdir -p $(DEMO)
+	$(BIN)/workbench build sample_videos -o $(DEMO)/SYN01.h5 --work $(DEMO)/work
+	$(BIN)/workbench db info $(DEMO)/SYN01.h5
+	$(BIN)/workbench synth $(DEMO)/SYN01.h5 --text "$(DEMO_TEXT)" --tts espeak -o $(DEMO)/hello.h5 \
+	    --video $(DEMO)/hello.mp4
+	@echo "demo: database $(DEMO)/SYN01.h5, animation $(DEMO)/hello.h5, preview video $(DEMO)/hello.mp4"
 
 # Regenerate the committed sample capture (byte-for-byte reproducible).
 sample-videos: $(BIN)/.installed
