@@ -35,7 +35,7 @@ def run(args) -> int:
     if args.screenshot is not None:
         from workbench.gui.screenshot import render_screenshot
 
-        path = render_screenshot(args.capture, args.screenshot, args.tab, frame=args.frame)
+        path = render_screenshot(args.capture, args.screenshot, args.tab, frame=args.frame, work_dir=args.work)
         print(f"wrote {path}")
         return 0
     from workbench.gui.app import run_app

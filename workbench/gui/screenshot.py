@@ -44,7 +44,8 @@ def settle(window, timeout_s: float = WAIT_S) -> None:
 
 
 def render_screenshot(capture: str | Path | None, out_png: str | Path, tab: str = "tracks",
-                      size: tuple[int, int] = WINDOW_SIZE_PX, frame: int | None = None) -> Path:
+                      size: tuple[int, int] = WINDOW_SIZE_PX, frame: int | None = None,
+                      work_dir: str | Path | None = None) -> Path:
     """Write a PNG of the window showing ``tab`` (one of ``TAB_NAMES``); returns its path."""
     app = _app()
     from workbench.gui.app import TAB_NAMES, MainWindow
@@ -54,7 +55,7 @@ def render_screenshot(capture: str | Path | None, out_png: str | Path, tab: str 
     out_png = Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise InputError(f"screenshot file {out_png} must end in .png")
-    window = MainWindow(capture)
+    window = MainWindow(capture, work_dir=work_dir)
     try:
         window.resize(*size)
         window.show()
