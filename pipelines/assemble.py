@@ -30,6 +30,7 @@ from db.records import (
     UnitRecord,
     VisemeRow,
 )
+from db.schema import software_version
 from pipelines.cameras import CameraSet
 from pipelines.capture import Capture, Take
 from pipelines.take_steps import load_labels, take_paths
@@ -46,22 +47,13 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _software_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("viseme-workbench")
-    except PackageNotFoundError:  # running from a source tree
-        return "0+unknown"
-
-
 def _provenance(capture: Capture, take: Take, tracker: dict) -> Provenance:
     videos = [take.videos[c] for c in capture.cameras]
     return Provenance(
         source_videos=tuple(str(v.relative_to(capture.root)) for v in videos),
         video_sha256=tuple(sha256_file(v) for v in videos),
         tracker=json.dumps(tracker),
-        software_version=_software_version(),
+        software_version=software_version(),
     )
 
 
@@ -135,7 +127,7 @@ def assemble_database(capture: Capture, ws: Workspace, cameras: CameraSet, units
         speaker=capture.speaker, fps=capture.fps, layout_name=capture.layout.name,
         layout_names=tuple(capture.layout.names), neutral_mm=neutral_mm, cameras=camera_records,
         units=unit_records, phones=phones, visemes=visemes, sentences=sentence_records,
-        face=read_face_mesh(capture.face_mesh), software_version=_software_version(),
+        face=read_face_mesh(capture.face_mesh), software_version=software_version(),
         created=datetime.now(UTC).isoformat(timespec="seconds"), scale_normalization=settings.scale_normalization,
     )
     return database, warnings

@@ -32,6 +32,7 @@ import numpy as np
 
 from db.atomic import atomic_path
 from db.errors import InputError
+from db.schema import software_version
 from synthesis.animate import Animation, SyllableSpan
 
 ANIMATION_FORMAT = "viseme-workbench animation"
@@ -39,15 +40,6 @@ ANIMATION_VERSION = 1
 CSV_HEADER = ("frame", "time_s", "syllable", "marker", "x_mm", "y_mm", "z_mm")
 SUFFIXES = (".h5", ".hdf5", ".csv")
 _SPAN_FIELDS = ("syllable", "unit", "start_s", "end_s", "first_frame", "stop_frame", "unit_frames")
-
-
-def _software_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("viseme-workbench")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def animation_kind(path: str | Path) -> str:
@@ -62,7 +54,7 @@ def animation_kind(path: str | Path) -> str:
 def _settings(anim: Animation) -> dict[str, object]:
     return {"format": ANIMATION_FORMAT, "version": ANIMATION_VERSION, "fps": anim.fps, "select": anim.select,
             "blend": anim.blend, "px_per_mm": anim.px_per_mm, "audio_wav": str(anim.audio_wav or ""),
-            "software_version": _software_version(),
+            "software_version": software_version(),
             "created": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
