@@ -72,31 +72,32 @@ class MoveMarker(Command):
 
 
 @dataclass
-class MarkNotVisible(Command):
-    """``marker`` is not visible in frames ``first..last`` of view ``cam``: NaN there."""
+class _RangeCommand(Command):
+    """An edit of one marker in one view over frames ``first..last`` (inclusive)."""
 
     cam: int = 0
     marker: int = 0
     first: int = 0
     last: int = 0
+    # subclasses set ``builder``: the pipelines.edits function making the Edit
 
     def prepare(self, session, progress=silent) -> Edit:
         session.require_tracks()
-        return edits.mark_not_visible(session.tracks, self.cam, self.marker, self.first, self.last)
+        return self.builder(session.tracks, self.cam, self.marker, self.first, self.last)
 
 
 @dataclass
-class FillGap(Command):
+class MarkNotVisible(_RangeCommand):
+    """``marker`` is not visible in frames ``first..last`` of view ``cam``: NaN there."""
+
+    builder = staticmethod(edits.mark_not_visible)
+
+
+@dataclass
+class FillGap(_RangeCommand):
     """Interpolate the NaN frames of ``marker`` in view ``cam`` between ``first`` and ``last``."""
 
-    cam: int = 0
-    marker: int = 0
-    first: int = 0
-    last: int = 0
-
-    def prepare(self, session, progress=silent) -> Edit:
-        session.require_tracks()
-        return edits.fill_gap(session.tracks, self.cam, self.marker, self.first, self.last)
+    builder = staticmethod(edits.fill_gap)
 
 
 @dataclass
