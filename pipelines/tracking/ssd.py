@@ -23,7 +23,10 @@ template, no other checks).  ``mode="production"`` (default) adds, each behind i
   surroundings are dark (an edge: LOST) is NaN; while unseen the marker's prediction follows its
   neighbours' motion, and it is re-acquired when a marker-like blob matching its anchor reappears
   near the prediction and is clearly its own;
-- ``identity_check``: two tracks never sit on the same blob (:mod:`pipelines.tracking.identity`).
+- ``identity_check``: two tracks never sit on the same blob (:mod:`pipelines.tracking.identity`);
+- ``redetect`` (with ``occlusion``): a lost marker that no template matches any more (an inner-lip
+  disc once the lips part) is found again as a detected blob near its prediction, clearly its own
+  (:mod:`pipelines.tracking.redetect`), and that blob's look becomes its new anchor.
 
 Confidence per marker per frame, in [0, 1] (:func:`pipelines.tracking.ssd_run.match_confidence`; the
 thresholds live in :mod:`pipelines.tracking.ssd_run`):
@@ -52,14 +55,14 @@ DEFAULT_MASK_PX = 11
 DEFAULT_SEARCH_PX = 16
 _PRESETS = {
     "paper": dict(subpixel=False, drift_control=False, recentre=False, predict=False, occlusion=False,
-                  identity_check=False),
+                  identity_check=False, redetect=False),
     "production": dict(subpixel=True, drift_control=True, recentre=False, predict=True, occlusion=True,
-                       identity_check=True),
+                       identity_check=True, redetect=True),
 }
 
 
 class SSDTracker:
-    """Block-matching tracker (eq. 1).  ``mode`` sets the defaults of the six options; an option given
+    """Block-matching tracker (eq. 1).  ``mode`` sets the defaults of the seven options; an option given
     explicitly overrides its preset.  ``marker_diameter_px=None`` measures it on the start frame."""
 
     name = "ssd"
@@ -68,7 +71,7 @@ class SSDTracker:
                  search_px: int = DEFAULT_SEARCH_PX, subpixel: bool | None = None,
                  drift_control: bool | None = None, recentre: bool | None = None, predict: bool | None = None,
                  occlusion: bool | None = None, identity_check: bool | None = None,
-                 marker_diameter_px: float | None = None):
+                 redetect: bool | None = None, marker_diameter_px: float | None = None):
         if mode not in _PRESETS:
             raise InputError(f"unknown SSD tracker mode {mode!r}: use 'paper' or 'production'")
         if int(mask_px) < 3 or int(search_px) < 2:
@@ -76,7 +79,7 @@ class SSDTracker:
         opts = dict(_PRESETS[mode])
         given = dict(subpixel=subpixel, drift_control=drift_control, recentre=recentre, predict=predict,
                      occlusion=occlusion,
-                     identity_check=identity_check)
+                     identity_check=identity_check, redetect=redetect)
         opts.update({k: bool(v) for k, v in given.items() if v is not None})
         self.mode = mode
         self.mask_px = int(mask_px)

@@ -15,6 +15,7 @@ from db.errors import InputError
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
 from pipelines.tracking.identity import SAME_BLOB_FRACTION, resolve_conflicts
+from pipelines.tracking.redetect import redetect
 
 #: A match is rejected (LOST) above this normalized residual to the anchor (NCC below 0.82).
 MAX_RESIDUAL = 0.6
@@ -35,6 +36,8 @@ REACQUIRE_PRIOR_PX = 4.0
 MAX_RING_FRACTION = 0.5
 REACQUIRE_MAX_RING_FRACTION = 0.35
 REACQUIRE_OWNERSHIP = 0.9
+#: Confidence of a marker found again as a detection (no template confirms it; ours).
+REDETECT_CONFIDENCE = 0.5
 #: Re-acquisition is tried every frame for the first REACQUIRE_EVERY_FRAME_FOR frames a marker is
 #: unseen, then every REACQUIRE_EVERY frames (a long-hidden marker costs little).
 REACQUIRE_EVERY_FRAME_FOR = 4
@@ -155,6 +158,8 @@ class Run:
             new_uv[clash], status[clash], conf[clash] = np.nan, TrackStatus.CONFLICT, 0.0
         if self.o["occlusion"]:
             self._reacquire(view, guess, new_uv, status, conf)
+            if self.o["redetect"]:
+                self._redetect(gray, view, guess, new_uv, status, conf)
         seen_now = np.isfinite(new_uv).all(axis=1)
         if self.o["recentre"] and self.o["subpixel"]:
             self._recentre(view, new_uv, seen_now)
@@ -287,6 +292,24 @@ class Run:
                 continue  # nearer to where another lost marker is expected: not clearly this one
             new_uv[k], status[k], conf[k] = found[j], TrackStatus.REACQUIRED, self._confidence(res[j], ratio[j])
             seen[k] = True
+
+    def _redetect(self, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray,
+                  status: np.ndarray, conf: np.ndarray) -> None:
+        """Lost markers no template matches any more, found again as detections near their prediction
+        (:func:`pipelines.tracking.redetect.redetect`); the blob's look becomes the marker's new anchor."""
+        lost = self.has_seed & ~np.isfinite(new_uv).all(axis=1)
+        lost = np.flatnonzero(lost & view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), self.half + self.search_half))
+        if len(lost) == 0:
+            return
+        found = redetect(gray, guess[lost], new_uv[np.isfinite(new_uv).all(axis=1)], self.diameter)
+        hit = np.isfinite(found).all(axis=1)
+        if not hit.any():
+            return
+        k, uv = lost[hit], found[hit]
+        new_uv[k], status[k], conf[k] = uv, TrackStatus.REACQUIRED, REDETECT_CONFIDENCE
+        self.anchor_raw[k] = view.sample(uv, self.half)
+        self.anchor = pt.template_model(self.anchor_raw, self.fit_weights)
+        self.seed_contrast[k] = np.maximum(pt.marker_appearance(view, uv, self.diameter)[0], 1e-3)
 
     def _recentre(self, view: pt.FrameView, new_uv: np.ndarray, seen: np.ndarray) -> None:
         """Move isolated markers (no other track within ``RECENTRE_CLEARANCE``) onto their darkness

@@ -1,0 +1,83 @@
+"""Re-acquisition by detection: find a lost marker again as a fresh blob near its prediction.
+
+The SSD tracker re-acquires a lost marker by matching its first-frame (anchor) template.  That
+fails for a marker whose look changes for good: an inner-lip disc sits on the dark lip line while
+the lips are closed (its anchor holds the line) and on a bright lip rim above the dark mouth once
+they open (a flattened blob, no line).  Neither the anchor nor the previous-frame template matches
+it then, although the detector (:mod:`pipelines.detection`) still sees a marker there.
+
+:func:`redetect` runs the detector in the box around the lost markers' predictions and gives each
+lost marker the detection nearest its prediction when that detection is
+
+- within ``REDETECT_GATE_FRACTION`` marker diameters of the prediction,
+- not a blob another (seen) track holds (no seen track within ``CLAIMED_FRACTION`` diameters),
+- clearly its own: nearer to its prediction than ``OWNERSHIP`` times any other lost marker's
+  prediction, and the next detection at least ``UNIQUE_RATIO`` times farther away.
+
+One detection goes to one marker (nearest pairs first).  The tracker then takes the blob's look as
+the marker's new anchor (:meth:`pipelines.tracking.ssd_run.Run.step`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, detect_markers
+
+#: A detection farther than this many marker diameters from the prediction is not the marker (ours).
+REDETECT_GATE_FRACTION = 0.4
+#: A detection within this many diameters of a seen track is that track's blob (ours).
+CLAIMED_FRACTION = 1.0
+#: Nearer to its own prediction than this times any other lost marker's prediction (ours).
+OWNERSHIP = 0.5
+#: The second-nearest detection must be at least this many times farther than the nearest (ours).
+UNIQUE_RATIO = 2.0
+#: The detector's box reaches this far beyond the predictions (px).
+BOX_MARGIN_PX = 2 * DEFAULT_MAX_DIAMETER_PX
+
+
+def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diameter_px: float) -> np.ndarray:
+    """Lost markers found again as detections.
+
+    ``gray (H, W) uint8`` the frame; ``guess_px (L, 2)`` the lost markers' predicted positions
+    (NaN = no prediction); ``seen_px (M, 2)`` the positions of the tracks seen in this frame;
+    ``diameter_px`` the markers' diameter.  Returns ``uv_px (L, 2)``: the detection's sub-pixel
+    centre, NaN where no detection is clearly the marker's."""
+    guess = np.asarray(guess_px, float).reshape(-1, 2)
+    out = np.full_like(guess, np.nan)
+    ok = np.isfinite(guess).all(axis=1)
+    if not ok.any():
+        return out
+    h, w = gray.shape
+    lo = np.floor(guess[ok].min(axis=0) - BOX_MARGIN_PX).astype(int)
+    hi = np.ceil(guess[ok].max(axis=0) + BOX_MARGIN_PX).astype(int)
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(hi[0], w), min(hi[1], h)
+    if x1 - x0 < 2 * DEFAULT_MAX_DIAMETER_PX or y1 - y0 < 2 * DEFAULT_MAX_DIAMETER_PX:
+        return out  # the predictions left the image
+    det = detect_markers(gray, roi=(x0, y0, x1 - x0, y1 - y0), consensus=False).uv_px
+    if not len(det):
+        return out
+    seen = np.asarray(seen_px, float).reshape(-1, 2)
+    seen = seen[np.isfinite(seen).all(axis=1)]
+    if len(seen):
+        claimed = np.linalg.norm(det[:, None] - seen[None], axis=-1).min(axis=1) < CLAIMED_FRACTION * diameter_px
+        det = det[~claimed]
+    if not len(det):
+        return out
+    d = np.linalg.norm(guess[:, None] - det[None], axis=-1)  # (L, D), NaN rows for no prediction
+    d = np.where(np.isfinite(d), d, np.inf)
+    nearest = d.argmin(axis=1)
+    d1 = d[np.arange(len(guess)), nearest]
+    d2 = np.sort(d, axis=1)[:, 1] if d.shape[1] > 1 else np.full(len(guess), np.inf)
+    to_blob = d[:, nearest]  # (L, L): every lost marker's distance to each one's nearest blob
+    np.fill_diagonal(to_blob, np.inf)
+    rival = to_blob.min(axis=0)  # nearest other lost marker to my blob
+    good = (d1 <= REDETECT_GATE_FRACTION * diameter_px) & (d2 >= UNIQUE_RATIO * d1) & (d1 < OWNERSHIP * rival)
+    taken: set[int] = set()
+    for k in np.flatnonzero(good)[np.argsort(d1[good])]:
+        if int(nearest[k]) in taken:
+            continue
+        taken.add(int(nearest[k]))
+        out[k] = det[nearest[k]]
+    return out

@@ -1,0 +1,58 @@
+"""Re-acquisition by detection: a lost marker gets the blob near its prediction, and only its own."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pipelines.tracking.redetect import redetect
+
+DIAMETER_PX = 6.0
+
+
+def frame(centres: list[tuple[float, float]], size=(200, 160)) -> np.ndarray:
+    """A light frame with dark discs drawn at sub-pixel ``centres`` (u, v), slightly blurred."""
+    shift = 4  # cv2 fixed point: 1/16 px
+    img = np.full((size[1], size[0]), 190, np.uint8)
+    for u, v in centres:
+        cv2.circle(img, (round(u * 16), round(v * 16)), round(DIAMETER_PX / 2 * 16), 40, -1, cv2.LINE_AA, shift)
+    return cv2.GaussianBlur(img, (0, 0), 0.8)
+
+
+def test_a_lost_marker_gets_the_blob_at_its_prediction_sub_pixel():
+    gray = frame([(60.3, 70.6), (100.0, 70.0)])
+    uv = redetect(gray, np.array([[61.5, 71.5]]), np.array([[100.0, 70.0]]), DIAMETER_PX)
+    assert np.linalg.norm(uv[0] - [60.3, 70.6]) < 0.3
+
+
+def test_a_blob_a_seen_track_holds_is_not_taken():
+    gray = frame([(60.0, 70.0)])
+    uv = redetect(gray, np.array([[61.0, 70.0]]), np.array([[60.2, 70.1]]), DIAMETER_PX)
+    assert np.isnan(uv).all()
+
+
+def test_a_blob_far_from_the_prediction_is_not_taken():
+    gray = frame([(60.0, 70.0)])
+    uv = redetect(gray, np.array([[66.0, 70.0]]), np.zeros((0, 2)), DIAMETER_PX)
+    assert np.isnan(uv).all()
+
+
+def test_a_blob_between_two_lost_markers_goes_to_neither():
+    gray = frame([(60.0, 70.0)])
+    uv = redetect(gray, np.array([[59.0, 70.0], [61.5, 70.0]]), np.zeros((0, 2)), DIAMETER_PX)
+    assert np.isnan(uv).all()
+
+
+def test_two_lost_markers_each_get_their_own_blob_and_no_prediction_gives_nan():
+    gray = frame([(60.0, 70.0), (80.0, 72.0)])
+    guess = np.array([[80.8, 72.4], [60.5, 69.5], [np.nan, np.nan]])
+    uv = redetect(gray, guess, np.zeros((0, 2)), DIAMETER_PX)
+    assert np.allclose(uv[:2], [[80.0, 72.0], [60.0, 70.0]], atol=0.3)
+    assert np.isnan(uv[2]).all()
+
+
+def test_nothing_lost_or_no_blob_gives_nan():
+    gray = frame([])
+    assert redetect(gray, np.array([[60.0, 70.0]]), np.zeros((0, 2)), DIAMETER_PX).shape == (1, 2)
+    assert np.isnan(redetect(gray, np.array([[60.0, 70.0]]), np.zeros((0, 2)), DIAMETER_PX)).all()
+    assert redetect(gray, np.zeros((0, 2)), np.zeros((0, 2)), DIAMETER_PX).shape == (0, 2)
