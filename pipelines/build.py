@@ -5,12 +5,17 @@ Read top to bottom, :func:`run_build` is the whole pipeline for one capture:
 1. :func:`pipelines.capture.open_capture` and :func:`pipelines.capture.check_views`
    (fail fast on a bad capture, before minutes of work);
 2. :func:`calibrate_capture` (ChArUco videos -> cameras, ``calibration.json``);
-3. per take (units, then sentences; ``--jobs`` processes): ``label_take``,
-   ``track_take``, ``triangulate_take`` (:mod:`pipelines.take_steps`);
-4. :func:`speaker_neutral` (the speaker's neutral face in the canonical head
-   frame, from every unit's first frame) and :func:`normalize_take`
-   (head motion removed, per frame);
-5. :func:`pipelines.assemble.assemble_database` and ``write_database`` (temp
+3. per take (units, then sentences; ``--jobs`` processes): ``label_take``
+   (pass 1: the first frame named from the layout's approximate shape);
+4. :func:`build_template`: the speaker's measured neutral face (canonical head
+   frame) from every unit's pass-1 first frame (``speaker_template.json``);
+5. per take (``--jobs`` processes): ``relabel_take`` (pass 2: the first frame
+   named again from that template), ``track_take``, ``triangulate_take``
+   (:mod:`pipelines.take_steps`);
+6. :func:`speaker_neutral` (the speaker's neutral face again, from every unit's
+   triangulated first frame) and :func:`normalize_take` (head motion removed,
+   per frame);
+7. :func:`pipelines.assemble.assemble_database` and ``write_database`` (temp
    file + rename).
 
 Each step stores its result with a fingerprint in the working folder and is
@@ -38,7 +43,9 @@ from pipelines.take_steps import (
     TrackerSettings,
     label_take,
     load_labels,
+    relabel_take,
     take_paths,
+    template_path,
     track_take,
     triangulate_take,
 )
@@ -46,7 +53,7 @@ from pipelines.workspace import Workspace, fingerprint
 
 #: The operator's phone-to-viseme grouping inside a capture folder (written by the GUI's editor).
 GROUPING_FILE = "grouping.csv"
-STEPS = ("calibrate", "label", "track", "triangulate", "normalize", "export")
+STEPS = ("calibrate", "label", "template", "relabel", "track", "triangulate", "normalize", "export")
 
 
 @dataclass(frozen=True)
@@ -81,16 +88,64 @@ def _check_finite(cameras: CameraSet) -> None:
                              "the board video again, moving the board slowly through the space the cameras share")
 
 
-def process_take(capture_root: str, work_root: str, kind: str, name: str, tracker: TrackerSettings,
-                 calib_fp: str, progress: Progress = silent) -> str:
-    """Label, track and triangulate one take (runs in a worker process).  Returns the points fingerprint."""
+def _open_take(capture_root: str, work_root: str, kind: str, name: str):
     capture = open_capture(capture_root)
     ws = Workspace(Path(work_root))
     take = capture.units[name] if kind == "unit" else capture.sentences[name]
     cameras = CameraSet.from_json(ws.calibration_path.read_text(encoding="utf-8"), str(ws.calibration_path))
+    return capture, ws, take, cameras
+
+
+def first_pass_take(capture_root: str, work_root: str, kind: str, name: str, calib_fp: str,
+                    progress: Progress = silent) -> str:
+    """Pass-1 labeling of one take (runs in a worker process).  Returns the label fingerprint."""
+    capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
+    return label_take(ws, take, cameras, capture.layout, calib_fp, progress)
+
+
+def process_take(capture_root: str, work_root: str, kind: str, name: str, tracker: TrackerSettings,
+                 calib_fp: str, progress: Progress = silent) -> str:
+    """Label (pass 1, then pass 2 from the speaker's template of the last build when there is one),
+    track and triangulate one take (runs in a worker process).  Returns the points fingerprint."""
+    capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
     fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress)
+    fp = relabel_take(ws, take, cameras, capture.layout, fp, progress)
     fp = track_take(ws, take, tracker, fp, progress)
     return triangulate_take(ws, take, cameras, fp, progress)
+
+
+def _canonical_firsts(first_world_mm: list[np.ndarray], layout: Layout) -> list[np.ndarray]:
+    """First frames (world, (K, 3)) with three rigid markers measured, in the canonical head frame."""
+    from pipelines.normalization import canonical_from_neutral
+
+    out = []
+    for xyz in first_world_mm:
+        if np.isfinite(xyz[layout.rigid_mask]).all(axis=1).sum() < 3:
+            continue
+        R, t = canonical_from_neutral(xyz, layout)
+        out.append(xyz @ R.T + t)
+    return out
+
+
+def build_template(ws: Workspace, units: list[Take], layout: Layout) -> str:
+    """The speaker's measured neutral template from every unit's pass-1 first frame
+    (:func:`pipelines.labeling.speaker_template`), stored at ``work/speaker_template.json`` for
+    pass 2; its fingerprint is its content, so pass 2 reruns only when the template moved.
+    With no unit usable the template file is removed (pass 1's labels stand)."""
+    from pipelines.labeling import speaker_template
+    from pipelines.workspace import fingerprint
+
+    firsts = _canonical_firsts([load_labels(ws, t, first_pass=True)["xyz_mm"] for t in units], layout)
+    path = template_path(ws)
+    if not firsts:
+        path.unlink(missing_ok=True)
+        return ""
+    template, measured = speaker_template(firsts, layout)
+    fp = fingerprint([], {"step": "template", "mm": np.round(template, 3).tolist(), "measured": measured.tolist()})
+    if not ws.up_to_date(path, fp):
+        ws.save_json(path, fp, {"marker_names": layout.names, "template_mm": template.tolist(),
+                                "measured": measured.tolist(), "units": [t.name for t in units]})
+    return fp
 
 
 def speaker_neutral(ws: Workspace, units: list[Take], layout: Layout) -> tuple[np.ndarray, list[str]]:
@@ -98,15 +153,7 @@ def speaker_neutral(ws: Workspace, units: list[Take], layout: Layout) -> tuple[n
     each unit's first frame is brought into the canonical frame (rigid fit of its rigid markers
     to the layout) and the per-marker median taken.  A marker never measured in any first frame
     falls back to the layout's approximate position, with a warning naming it."""
-    from pipelines.normalization import canonical_from_neutral
-
-    firsts = []
-    for take in units:
-        xyz = ws.load_arrays(take_paths(ws, take)["points"])["xyz_mm"][0]
-        if np.isfinite(xyz[layout.rigid_mask]).all(axis=1).sum() < 3:
-            continue
-        R, t = canonical_from_neutral(xyz, layout)
-        firsts.append(xyz @ R.T + t)
+    firsts = _canonical_firsts([ws.load_arrays(take_paths(ws, t)["points"])["xyz_mm"][0] for t in units], layout)
     warnings = []
     if not firsts:
         raise InputError("no unit has three rigid markers measured in its first frame: check the labels of the "
@@ -139,24 +186,25 @@ def normalize_take(ws: Workspace, take: Take, layout: Layout, neutral_mm: np.nda
     return fp
 
 
-def _run_takes(capture: Capture, ws: Workspace, takes: list[Take], settings: BuildSettings, calib_fp: str,
+def _run_takes(capture: Capture, ws: Workspace, takes: list[Take], jobs: int, stage: str, job, *args,
                progress: Progress) -> dict[str, str]:
+    """``job(capture_root, work_root, kind, name, *args, progress)`` for every take, in ``jobs``
+    processes; returns each take's fingerprint by ``kind:name``."""
     fps: dict[str, str] = {}
     total = len(takes)
-    if settings.jobs <= 1 or total <= 1:
+    if jobs <= 1 or total <= 1:
         for i, take in enumerate(takes):
-            progress("building takes", i, total)
-            fps[take.kind + ":" + take.name] = process_take(str(capture.root), str(ws.root), take.kind, take.name,
-                                                            settings.tracker, calib_fp, progress)
-        progress("building takes", total, total)
+            progress(stage, i, total)
+            fps[take.kind + ":" + take.name] = job(str(capture.root), str(ws.root), take.kind, take.name, *args,
+                                                   progress=progress)
+        progress(stage, total, total)
         return fps
-    with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
-        futures = {pool.submit(process_take, str(capture.root), str(ws.root), t.kind, t.name, settings.tracker,
-                               calib_fp): t for t in takes}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(job, str(capture.root), str(ws.root), t.kind, t.name, *args): t for t in takes}
         for i, fut in enumerate(as_completed(futures)):
             take = futures[fut]
             fps[take.kind + ":" + take.name] = fut.result()
-            progress("building takes", i + 1, total)
+            progress(stage, i + 1, total)
     return fps
 
 
@@ -186,7 +234,10 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
 
     ws = Workspace.for_capture(capture.root, Path(work_dir) if work_dir else None)
     cameras, calib_fp = calibrate_capture(capture, ws, progress)
-    points_fps = _run_takes(capture, ws, takes, settings, calib_fp, progress)
+    _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, progress=progress)
+    build_template(ws, unit_takes, capture.layout)
+    points_fps = _run_takes(capture, ws, takes, settings.jobs, "building takes", process_take, settings.tracker,
+                            calib_fp, progress=progress)
     neutral, warnings = speaker_neutral(ws, unit_takes, capture.layout)
     for i, take in enumerate(takes):
         progress("normalizing", i, len(takes))

@@ -2,9 +2,11 @@
 in the working folder (:mod:`pipelines.workspace`):
 
 1. :func:`label_take`: find the markers in the first (neutral) frame of every
-   view and name them (``labels.json``);
-2. :func:`track_take`: follow them through every view (``tracks.npz``);
-3. :func:`triangulate_take`: replay the operator's edits over the tracks, then
+   view and name them from the layout (pass 1, ``labels_pass1.json``, with the detections);
+2. :func:`relabel_take`: name them again from the speaker's measured neutral template, once the
+   build has measured it from every unit's pass 1 (pass 2, ``labels.json``: what tracking reads);
+3. :func:`track_take`: follow them through every view (``tracks.npz``);
+4. :func:`triangulate_take`: replay the operator's edits over the tracks, then
    triangulate to world 3D (``points.npz``).
 
 Normalization needs every take's neutral shape and runs afterwards
@@ -50,13 +52,20 @@ class TrackerSettings:
 
 def take_paths(ws: Workspace, take: Take) -> dict[str, object]:
     d = ws.take_dir(take.kind, take.name)
-    return {"dir": d, "labels": d / "labels.json", "tracks": d / "tracks.npz", "edits": d / "edits.jsonl",
+    return {"dir": d, "labels_pass1": d / "labels_pass1.json", "labels": d / "labels.json",
+            "tracks": d / "tracks.npz", "edits": d / "edits.jsonl",
             "points": d / "points.npz", "normalized": d / "normalized.npz"}
+
+
+def template_path(ws: Workspace):
+    """The speaker's measured neutral template of the last build (``work/speaker_template.json``)."""
+    return ws.root / "speaker_template.json"
 
 
 def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, calib_fp: str,
                progress: Progress = silent) -> str:
-    """Detect and label the markers of the take's first frame.  Returns the step's fingerprint."""
+    """Pass 1: detect and label the markers of the take's first frame from the layout
+    (``labels_pass1.json``, with the detections pass 2 reuses).  Returns the step's fingerprint."""
     from pipelines.detection import detect_markers
     from pipelines.labeling import label_markers
     from pipelines.video import read_frame
@@ -64,7 +73,7 @@ def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, ca
     paths = take_paths(ws, take)
     names = list(cameras.names)
     fp = fingerprint([take.videos[c] for c in names], {"step": "label", "layout": layout.names}, [calib_fp])
-    if ws.up_to_date(paths["labels"], fp):
+    if ws.up_to_date(paths["labels_pass1"], fp):
         return fp
     detections = {}
     for i, cam in enumerate(names):
@@ -72,15 +81,51 @@ def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, ca
         detections[cam] = detect_markers(read_frame(take.videos[cam], 0))
     labels = label_markers(detections, cameras, layout)
     progress(f"labeling {take.name}", len(names) + 1, len(names) + 1)
-    ws.save_json(paths["labels"], fp, {
+    ws.save_json(paths["labels_pass1"], fp, {
+        **_labels_payload(names, layout, labels),
+        "detections": {cam: {"uv_px": d.uv_px.tolist(), "diameter_px": d.diameter_px.tolist(),
+                             "contrast": d.contrast.tolist(), "score": d.score.tolist()}
+                       for cam, d in detections.items()},
+    })
+    return fp
+
+
+def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, label_fp: str,
+                 progress: Progress = silent) -> str:
+    """Pass 2: name the first frame again from the speaker's template (:func:`template_path`, written
+    by the build); without one, pass 1's labels stand.  Writes ``labels.json``; returns its fingerprint."""
+    from pipelines.detection import Detections
+    from pipelines.labeling import Labels, relabel_markers
+
+    paths = take_paths(ws, take)
+    tpath = template_path(ws)
+    template = ws.load_json(tpath) if tpath.is_file() else None
+    key = None if template is None else ws.stored_fingerprint(tpath)
+    fp = fingerprint([], {"step": "relabel", "template": key}, [label_fp])
+    if ws.up_to_date(paths["labels"], fp):
+        return fp
+    first = _as_arrays(ws.load_json(paths["labels_pass1"]))
+    names = list(cameras.names)
+    labels = Labels(first["uv_px"], first["xyz_mm"], first["confidence"], [tuple(f) for f in first["flagged"]])
+    if template is not None:
+        dets = {cam: Detections(*(np.asarray(first["detections"][cam][a], float).reshape(shape) for a, shape in
+                                  (("uv_px", (-1, 2)), ("diameter_px", -1), ("contrast", -1), ("score", -1))))
+                for cam in names}
+        labels = relabel_markers(dets, cameras, layout, np.array(template["template_mm"], float), labels,
+                                 measured=np.array(template["measured"], bool), progress=progress)
+    ws.save_json(paths["labels"], fp, _labels_payload(names, layout, labels))
+    return fp
+
+
+def _labels_payload(names: list[str], layout: Layout, labels) -> dict:
+    return {
         "cameras": names,
         "marker_names": layout.names,
         "uv_px": _nan_to_none(labels.uv_px),
         "xyz_mm": _nan_to_none(labels.xyz_mm),
         "confidence": _nan_to_none(labels.confidence),
         "flagged": [list(f) for f in labels.flagged],
-    })
-    return fp
+    }
 
 
 def _nan_to_none(a) -> list:
@@ -89,9 +134,13 @@ def _nan_to_none(a) -> list:
     return np.where(np.isfinite(a), a, None).tolist()
 
 
-def load_labels(ws: Workspace, take: Take) -> dict:
-    """labels.json with its arrays back as float arrays (None -> NaN)."""
-    data = ws.load_json(take_paths(ws, take)["labels"])
+def load_labels(ws: Workspace, take: Take, first_pass: bool = False) -> dict:
+    """labels.json (``labels_pass1.json`` with ``first_pass``) with its arrays back as float
+    arrays (None -> NaN)."""
+    return _as_arrays(ws.load_json(take_paths(ws, take)["labels_pass1" if first_pass else "labels"]))
+
+
+def _as_arrays(data: dict) -> dict:
     for key in ("uv_px", "xyz_mm", "confidence"):
         data[key] = np.array(data[key], dtype=float)
     return data

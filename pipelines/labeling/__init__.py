@@ -20,11 +20,15 @@
    one view only halves it.  Below ``FLAG_CONFIDENCE`` the marker is flagged with the reason, below
    ``REJECT_CONFIDENCE`` it is also left NaN; a marker not found is NaN and flagged.  Nothing is
    silently assumed.
+5. **Pass 2** (:mod:`.template`, run by the build once every unit is labelled): the same frame named
+   again from the speaker's measured neutral template (:func:`speaker_template`, ~0.1 mm instead of the
+   layout's few mm), posed on the pass-1 labels; :func:`relabel_markers`.
 """
 
 from pipelines.labeling.naming import FLAG_CONFIDENCE, REJECT_CONFIDENCE, Labels, label_markers
 from pipelines.labeling.register import HEAD_FACING_FRONT
+from pipelines.labeling.template import relabel_markers, speaker_template
 from pipelines.labeling.views import triangulate_rays
 
 __all__ = ["FLAG_CONFIDENCE", "HEAD_FACING_FRONT", "REJECT_CONFIDENCE", "Labels", "label_markers",
-           "triangulate_rays"]
+           "relabel_markers", "speaker_template", "triangulate_rays"]

@@ -9,7 +9,14 @@ from db.errors import InputError
 from db.layout import load_layout
 from pipelines.cameras import Camera, CameraSet
 from pipelines.detection import Detections
-from pipelines.labeling import FLAG_CONFIDENCE, HEAD_FACING_FRONT, label_markers, triangulate_rays
+from pipelines.labeling import (
+    FLAG_CONFIDENCE,
+    HEAD_FACING_FRONT,
+    label_markers,
+    relabel_markers,
+    speaker_template,
+    triangulate_rays,
+)
 
 LAYOUT = load_layout("paper56")
 SIZE = (640, 480)
@@ -134,3 +141,63 @@ def test_a_view_without_detections_is_an_input_error():
     del dets["right"]
     with pytest.raises(InputError, match="right"):
         label_markers(dets, cams, LAYOUT)
+
+
+# -- pass 2: the speaker's measured template ------------------------------------------------------------
+
+def speaker_face(seed: int) -> np.ndarray:
+    """The scene's speaker face in the head frame (what the build measures as the template)."""
+    rng = np.random.default_rng(seed)
+    return LAYOUT.neutral_mm * [1.04, 0.97, 1.0] + rng.normal(0, 0.5, (len(LAYOUT), 3))
+
+
+@pytest.mark.parametrize("seed, yaw", [(1, -8.0), (2, 10.0), (4, -12.0)])
+def test_pass_two_names_what_pass_one_missed_and_never_mislabels(seed, yaw):
+    xyz, truth_uv, dets, cams = scene(seed=seed, yaw_deg=yaw, drop=4, clutter=20, jitter_px=0.2)
+    first = label_markers(dets, cams, LAYOUT)
+    second = relabel_markers(dets, cams, LAYOUT, speaker_face(seed), first)
+    correct1, _ = check_labels(first, truth_uv, tol_px=1.2)
+    correct2, wrong2 = check_labels(second, truth_uv, tol_px=1.2)
+    assert wrong2 == 0
+    assert correct2 >= correct1
+    assert correct2 >= np.isfinite(truth_uv[..., 0]).sum() - 12 - 2  # all but the dropped detections
+    in3d = np.isfinite(second.xyz_mm).all(axis=1)
+    assert np.linalg.norm(second.xyz_mm[in3d] - xyz[in3d], axis=1).max() < 0.5
+    flagged = {name for name, _ in second.flagged}
+    assert {LAYOUT.names[m] for m in np.flatnonzero(~in3d)} <= flagged
+
+
+def test_pass_two_corrects_a_pass_one_swap_and_flags_it():
+    xyz, truth_uv, dets, cams = scene(seed=3, yaw_deg=0.0)
+    first = label_markers(dets, cams, LAYOUT)
+    a, b = LAYOUT.names.index("lip_outer_upper_l4"), LAYOUT.names.index("lip_outer_upper_l3")
+    first.uv_px[:, [a, b]] = first.uv_px[:, [b, a]]  # pass 1 swapped two neighbours in every view
+    first.xyz_mm[[a, b]] = first.xyz_mm[[b, a]]
+    second = relabel_markers(dets, cams, LAYOUT, speaker_face(3), first)
+    correct, wrong = check_labels(second, truth_uv)
+    assert wrong == 0 and correct == np.isfinite(truth_uv[..., 0]).sum()
+    reasons = dict(second.flagged)
+    assert "pass 1 named another blob" in reasons["lip_outer_upper_l4"]
+    assert "pass 1 named another blob" in reasons["lip_outer_upper_l3"]
+
+
+def test_pass_two_without_a_pose_keeps_pass_one():
+    _, _, dets, cams = scene()
+    first = label_markers(dets, cams, LAYOUT)
+    first.xyz_mm[3:] = np.nan
+    assert relabel_markers(dets, cams, LAYOUT, speaker_face(0), first) is first
+
+
+def test_speaker_template_is_the_median_and_fills_an_unmeasured_marker_from_its_neighbours():
+    face = speaker_face(7)
+    frames = [face + np.random.default_rng(i).normal(0, 0.05, face.shape) for i in range(5)]
+    frames[0] = frames[0] + 8.0  # one unit badly labelled: the median ignores it
+    philtrum = LAYOUT.names.index("lip_outer_philtrum")
+    for f in frames:
+        f[philtrum] = np.nan
+    template, measured = speaker_template(frames, LAYOUT)
+    assert not measured[philtrum] and measured.sum() == len(LAYOUT) - 1
+    assert np.abs(template[measured] - face[measured]).max() < 0.2
+    # the speaker's face is 4% wider and 3% shorter than the layout: the fill follows the neighbours
+    assert (np.linalg.norm(template[philtrum] - face[philtrum])
+            < np.linalg.norm(LAYOUT.neutral_mm[philtrum] - face[philtrum]))

@@ -1,0 +1,216 @@
+"""Labeling, pass 2: name a take's first frame again from the speaker's measured neutral template.
+
+Pass 1 (:func:`pipelines.labeling.label_markers`) registers the layout's approximate neutral shape
+(off by up to ~6 mm on this speaker's face).  Once every unit is labelled, the build measures the
+speaker's own neutral face (per-marker median of the canonical first frames, ~0.1 mm): every unit
+starts on it.  :func:`relabel_markers` then
+
+1. fits the rigid head pose (template -> world) to the pass-1 3D labels, robustly (trimmed
+   re-fits: a wrong pass-1 name is an outlier, not a pull);
+2. projects the posed template into each view (markers facing the camera) and assigns detections
+   one-to-one (Hungarian) within a gate of ``GATE_FRACTION`` of the local marker spacing in that
+   view; a second detection inside the gate makes the marker ambiguous there (not named).  Markers
+   the template does not know (never measured: filled from the layout, see :func:`speaker_template`)
+   are assigned afterwards, among the detections left, with a wider gate and a ratio test;
+3. triangulates (outlier views dropped), refits the pose to the result and repeats once;
+4. keeps a pass-1 label that agrees (its detection inside the gate), flags every marker whose
+   pass-1 name changed or that is still not found, and scores confidence from the distance to the
+   prediction and the reprojection error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from db.layout import Layout
+from db.progress import Progress, silent
+from pipelines.cameras import CameraSet
+from pipelines.detection import Detections
+from pipelines.labeling.naming import (
+    FLAG_CONFIDENCE,
+    ONE_VIEW_FACTOR,
+    REJECT_CONFIDENCE,
+    REPROJ_MAX_PX,
+    TRIANGULATION_OUTLIER_PX,
+    VIEW_RATIO,
+    Labels,
+)
+from pipelines.labeling.register import HEAD_CENTRE_MM, VISIBLE_COS
+from pipelines.labeling.views import hungarian
+from pipelines.normalization import rigid_fit
+from pipelines.triangulation import triangulate
+
+#: Confidence falls as ``1 - OFFSET_WEIGHT (d / gate)^2`` with a detection's distance d to the prediction.
+OFFSET_WEIGHT = 0.5
+#: Per-view gate: this fraction of the distance to the nearest other projected marker (px).
+GATE_FRACTION = 0.35
+#: The gate stays within these bounds (px): the template's own error / a lip marker's spacing.
+GATE_MIN_PX, GATE_MAX_PX = 1.0, 6.0
+#: Markers the template fills from the layout (never measured) get this fraction of the spacing.
+FILLED_GATE_FRACTION = 0.8
+#: Robust pose: trimmed re-fits, keeping markers within max(POSE_TRIM_MIN_MM, POSE_TRIM_SPREAD x median).
+POSE_TRIM_MIN_MM = 1.0
+POSE_TRIM_SPREAD = 3.0
+POSE_ROUNDS = 4
+#: Assign -> triangulate -> refit the pose, this many times.
+RELABEL_ROUNDS = 2
+#: Filling a never-measured marker: Gaussian-weighted (sigma, mm) mean offset of its measured
+#: neighbours between the speaker's face and the layout.
+FILL_SIGMA_MM = 6.0
+STAGE = "relabeling markers"
+
+
+def speaker_template(first_frames_mm: list[np.ndarray], layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The speaker's neutral face from first frames already in the canonical head frame (each (K, 3),
+    NaN = not measured): per-marker median.  Returns ``template_mm (K, 3)`` and ``measured (K,)``;
+    a marker measured in no frame is the layout's position moved by its measured neighbours' mean
+    offset from the layout (a smooth correction, not a measurement: ``measured`` is False)."""
+    k = len(layout)
+    stack = np.stack(first_frames_mm) if first_frames_mm else np.full((1, k, 3), np.nan)
+    counts = np.isfinite(stack).all(axis=-1).sum(axis=0)
+    template = np.full((k, 3), np.nan)
+    for m in np.flatnonzero(counts):
+        rows = stack[:, m][np.isfinite(stack[:, m]).all(axis=1)]
+        template[m] = np.median(rows, axis=0)
+    measured = counts > 0
+    layout_mm = layout.neutral_mm
+    if measured.any() and not measured.all():
+        d2 = ((layout_mm[~measured, None] - layout_mm[None, measured]) ** 2).sum(-1)
+        w = np.exp(-d2 / (2 * FILL_SIGMA_MM ** 2))
+        offset = (w @ (template[measured] - layout_mm[measured])) / np.maximum(w.sum(axis=1), 1e-9)[:, None]
+        template[~measured] = layout_mm[~measured] + offset
+    elif not measured.any():
+        template = layout_mm.copy()
+    return template, measured
+
+
+def _pose(template: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Robust rigid pose ``xyz ~ R @ template + t`` from the finite rows; None below 4 rows."""
+    ok = np.isfinite(xyz).all(axis=1)
+    if ok.sum() < 4:
+        return None
+    for _ in range(POSE_ROUNDS):
+        R, t, _ = rigid_fit(template[ok], xyz[ok])
+        if not np.isfinite(R).all():
+            return None
+        res = np.linalg.norm(template @ R.T + t - xyz, axis=1)
+        keep = np.isfinite(res) & (res <= max(POSE_TRIM_MIN_MM, POSE_TRIM_SPREAD * np.nanmedian(res[ok])))
+        if keep.sum() < 4 or (keep == ok).all():
+            break
+        ok = keep
+    return R, t
+
+
+def _assign_view(proj: np.ndarray, uv: np.ndarray, filled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One view: (K,) detection index or -1 and (K,) gate (px) for projections ``proj (K, 2)``
+    (NaN = not facing the camera) against detections ``uv (M, 2)``."""
+    k = len(proj)
+    pick = -np.ones(k, int)
+    fin = np.isfinite(proj).all(axis=1)
+    gate = np.full(k, np.nan)
+    if fin.sum() < 2 or not len(uv):
+        return pick, gate
+    spacing = cKDTree(proj[fin]).query(proj[fin], k=2)[0][:, 1]
+    frac = np.where(filled[fin], FILLED_GATE_FRACTION, GATE_FRACTION)
+    gate[fin] = np.clip(frac * spacing, GATE_MIN_PX, np.where(filled[fin], np.inf, GATE_MAX_PX))
+    tree = cKDTree(uv)
+    first = fin & ~filled
+    sub = hungarian(proj[first], uv, np.zeros(len(uv)), gate=gate[first])
+    pick[np.flatnonzero(first)] = sub
+    # a second detection inside the gate: the marker is ambiguous in this view
+    if len(uv) > 1:
+        d = tree.query(np.nan_to_num(proj, nan=-1e6), k=2)[0]
+        pick[first & (d[:, 1] <= gate)] = -1
+    rest = fin & filled
+    if rest.any():
+        free = np.setdiff1d(np.arange(len(uv)), pick[pick >= 0])
+        if len(free):
+            sub = hungarian(proj[rest], uv[free], np.zeros(len(free)), gate=gate[rest])
+            got = np.where(sub >= 0, free[np.maximum(sub, 0)], -1)
+            if len(free) > 1:  # ratio test among the free detections
+                d = cKDTree(uv[free]).query(proj[rest], k=2)[0]
+                got[d[:, 1] < VIEW_RATIO * d[:, 0]] = -1
+            pick[np.flatnonzero(rest)] = got
+    return pick, gate
+
+
+def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layout: Layout,
+                    template_mm: np.ndarray, first: Labels, measured: np.ndarray | None = None,
+                    progress: Progress = silent) -> Labels:
+    """Pass 2: name the first frame's detections from the speaker's ``template_mm (K, 3)`` (canonical
+    head frame, mm; ``measured (K,)`` False where it is only filled from the layout), posed on the
+    pass-1 labels ``first``.  Returns :class:`Labels` (camera order = ``cameras``); when the pose
+    cannot be fitted (fewer than 4 pass-1 markers in 3D) ``first`` is returned unchanged."""
+    template = np.asarray(template_mm, float)
+    k, n_cam = len(layout), len(cameras)
+    filled = np.zeros(k, bool) if measured is None else ~np.asarray(measured, bool)
+    uv_det = [np.asarray(detections[c.name].uv_px, float).reshape(-1, 2) for c in cameras]
+    pose = _pose(template, first.xyz_mm)
+    if pose is None:
+        return first
+    normals = template - HEAD_CENTRE_MM
+    for rnd in range(RELABEL_ROUNDS):
+        progress(STAGE, rnd, RELABEL_ROUNDS + 1)
+        R, t = pose
+        pred = template @ R.T + t
+        normal = normals @ R.T
+        uv = np.full((n_cam, k, 2), np.nan)
+        gates = np.full((n_cam, k), np.nan)
+        for c, cam in enumerate(cameras):
+            to_cam = cam.centre_mm - pred
+            faces = (normal * to_cam).sum(1) / np.linalg.norm(normal, axis=1) / np.linalg.norm(to_cam, axis=1)
+            proj = np.where((faces > VISIBLE_COS)[:, None], cam.project(pred), np.nan)
+            pick, gates[c] = _assign_view(proj, uv_det[c], filled)
+            # a pass-1 label inside the gate that pass 2 left open (ambiguous) is kept
+            keep1 = (pick < 0) & np.isfinite(first.uv_px[c]).all(axis=1)
+            keep1 &= np.linalg.norm(first.uv_px[c] - proj, axis=1) <= gates[c]
+            uv[c, pick >= 0] = uv_det[c][pick[pick >= 0]]
+            taken = {tuple(p) for p in uv[c][np.isfinite(uv[c]).all(axis=1)]}
+            for m in np.flatnonzero(keep1):
+                if tuple(first.uv_px[c, m]) not in taken:
+                    uv[c, m] = first.uv_px[c, m]
+        tri = triangulate(uv[:, None], cameras, outlier_px=TRIANGULATION_OUTLIER_PX)
+        xyz, used = tri.xyz_mm[0], tri.used[:, 0]
+        new = _pose(template, np.where(filled[:, None], np.nan, xyz))
+        if new is None:
+            break
+        pose = new
+    uv[~used & np.isfinite(xyz).all(axis=1)[None]] = np.nan  # a view that disagrees with the others
+    return _score(uv, xyz, used, tri.per_view_err_px[:, 0], pred, cameras, gates, first, layout, progress)
+
+
+def _score(uv, xyz, used, err_px, pred, cameras, gates, first: Labels, layout: Layout, progress) -> Labels:
+    """Confidence per marker and the operator's flags."""
+    seen = np.isfinite(uv).all(axis=-1)  # (C, K)
+    nviews = seen.sum(axis=0)
+    proj = np.stack([cam.project(pred) for cam in cameras])
+    off = np.where(seen, np.linalg.norm(uv - proj, axis=-1) / gates, np.nan)
+    worst_off = np.nanmax(np.where(seen, off, -np.inf), axis=0)
+    worst_err = np.nanmax(np.where(used, err_px, -np.inf), axis=0)
+    reproj = np.clip(1 - (np.maximum(worst_err, 0) / REPROJ_MAX_PX) ** 2, 0, 1)
+    conf = np.clip(1 - OFFSET_WEIGHT * worst_off ** 2, 0, 1) * reproj
+    conf = np.where(nviews >= 2, np.nan_to_num(conf), 0.0)
+    conf[nviews == 1] = ONE_VIEW_FACTOR * np.clip(1 - OFFSET_WEIGHT * worst_off[nviews == 1] ** 2, 0, 1)
+    first_seen = np.isfinite(first.uv_px).all(axis=-1)
+    changed = (first_seen & seen & (np.linalg.norm(first.uv_px - uv, axis=-1) > 1e-6)).any(axis=0)
+    flagged: list[tuple[str, str]] = []
+    for m, name in enumerate(layout.names):
+        note = "; pass 1 named another blob, relabelled from the speaker's template" if changed[m] else ""
+        if nviews[m] == 0:
+            flagged.append((name, "not found near the speaker's template in any view: place it by hand"))
+            continue
+        if conf[m] >= FLAG_CONFIDENCE and nviews[m] >= 2:
+            if note:
+                flagged.append((name, f"confidence {conf[m]:.2f}{note}: check it"))
+            continue
+        why = ("seen in one view only (no 3D position)" if nviews[m] == 1 else
+               f"reprojection error {worst_err[m]:.1f} px" if worst_err[m] > 0.5 * REPROJ_MAX_PX else
+               f"{worst_off[m]:.2f} gates from the speaker's template")
+        if conf[m] < REJECT_CONFIDENCE:
+            flagged.append((name, f"not labelled (confidence {conf[m]:.2f}): {why}{note}; place it by hand"))
+            uv[:, m], xyz[m], conf[m] = np.nan, np.nan, 0.0
+        else:
+            flagged.append((name, f"low confidence {conf[m]:.2f}: {why}{note}; check it"))
+    progress(STAGE, RELABEL_ROUNDS + 1, RELABEL_ROUNDS + 1)
+    return Labels(uv, np.where(nviews[:, None] >= 2, xyz, np.nan), conf, flagged)
