@@ -6,7 +6,9 @@ intermediate result, and operator edits survive a crash::
 
     work/
       calibration.json              cameras (K, dist, R, t), RMS per camera
-      units/<name>/labels.json      marker labels of the first frame, confidence, flags
+      speaker_template.json         the speaker's measured neutral face (labeling pass 2)
+      units/<name>/labels_pass1.json  first-frame labels from the layout, and the detections
+      units/<name>/labels.json      first-frame labels from the speaker template, confidence, flags
       units/<name>/tracks.npz       2D tracks per camera: uv_px (C, F, K, 2), confidence (C, F, K)
       units/<name>/edits.jsonl      operator edits, one JSON line each, appended as made
       units/<name>/points.npz       triangulated world xyz_mm (F, K, 3), reprojection error
