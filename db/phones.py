@@ -37,10 +37,12 @@ classes because they look different on the face.
 
 from __future__ import annotations
 
+import csv
 import difflib
 import unicodedata
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 from db.errors import InputError
 
@@ -194,7 +196,9 @@ def pypinyin_syllables(common_only: bool = False) -> frozenset[str]:
     return frozenset(normalize_syllable(convert(r, Style.NORMAL, strict=True)) for r in readings)
 
 
-def _build_phones() -> tuple[Phone, ...]:
+def derive_phones() -> tuple[Phone, ...]:
+    """The inventory derived from pypinyin's dictionary (about 0.5 s): the source of
+    ``db/data/phones.csv``, which a test keeps equal to it."""
     names = pypinyin_syllables(common_only=True) - SYLLABIC_NASALS - set(CURATED_EXCLUSIONS)
     phones = tuple(_make_phone(s) for s in sorted(names))
     if len(phones) != PHONE_COUNT:  # a pypinyin upgrade changed its dictionary
@@ -203,7 +207,20 @@ def _build_phones() -> tuple[Phone, ...]:
     return phones
 
 
-PHONES: tuple[Phone, ...] = _build_phones()
+#: The derived inventory as shipped (``python -m db.derived_tables`` rewrites it from :func:`derive_phones`).
+PHONES_CSV = Path(__file__).parent / "data" / "phones.csv"
+PHONE_FIELDS = ("syllable", "initial", "final", "consonant_class", "vowel_type", "start_class", "end_class")
+
+
+def _load_phones() -> tuple[Phone, ...]:
+    """The shipped inventory (fast: the GUI and every command import this), else the derivation."""
+    if not PHONES_CSV.is_file():
+        return derive_phones()
+    with open(PHONES_CSV, encoding="utf-8", newline="") as fh:
+        return tuple(Phone(**row) for row in csv.DictReader(fh))
+
+
+PHONES: tuple[Phone, ...] = _load_phones()
 _BY_SYLLABLE: dict[str, Phone] = {p.syllable: p for p in PHONES}
 _NAMES: tuple[str, ...] = tuple(_BY_SYLLABLE)
 

@@ -191,8 +191,9 @@ def _medoid(syllables: list[str]) -> str:
                                          -freq[s], s))
 
 
-@lru_cache(maxsize=1)
-def _default_rows() -> tuple[GroupingRow, ...]:
+def derive_default_rows() -> tuple[GroupingRow, ...]:
+    """The default grouping computed by the rule of the module docstring (about 0.5 s): the source of
+    ``db/data/default_grouping.csv``, which a test keeps equal to it."""
     _, finals = _shapes()
     order = list(finals)
     clusters = _merge_clusters(DEFAULT_VISEME_COUNT)
@@ -205,6 +206,18 @@ def _default_rows() -> tuple[GroupingRow, ...]:
         unit = _medoid(syllables)
         rows += [GroupingRow(s, phone(s).initial, phone(s).final, viseme, unit) for s in syllables]
     return tuple(sorted(rows, key=lambda r: r.phone))
+
+
+#: The default grouping as shipped (``python -m db.derived_tables`` rewrites it).
+DEFAULT_GROUPING_CSV = Path(__file__).parent / "data" / "default_grouping.csv"
+
+
+@lru_cache(maxsize=1)
+def _default_rows() -> tuple[GroupingRow, ...]:
+    if not DEFAULT_GROUPING_CSV.is_file():
+        return derive_default_rows()
+    with open(DEFAULT_GROUPING_CSV, encoding="utf-8", newline="") as fh:
+        return tuple(GroupingRow(**row) for row in csv.DictReader(fh))
 
 
 def default_grouping() -> Grouping:
