@@ -19,12 +19,18 @@ Method (docs/geometry.md):
    the thousands of px), so each joint frame uses the target points that all
    its cameras saw, repeated cyclically up to the full target length.  The
    repetition changes only the weighting of a frame, not its geometry.
-4. Reprojection errors are recomputed here from the final cameras and board
-   poses on every point each camera saw.
+4. Bundle adjustment (:mod:`pipelines.bundle_adjust`) from that start: every
+   intrinsic (fx fy cx cy and the distortion of the model, k3 = 0 kept in the
+   standard model), the non-reference camera poses and one board pose per
+   frame, over every usable view (also views only one camera saw), robust
+   loss.  Steps 2-3 alone leave the principal points several px off when the
+   board views are alike (intrinsics frozen before the joint step).
+5. Reprojection errors from the bundle adjustment, on every point each camera saw.
 
-Long calibration videos are subsampled evenly in time (``MAX_VIEWS_PER_CAMERA``
-views per camera for the intrinsics, ``MAX_JOINT_FRAMES`` for the joint solve,
-whose cost grows with the cube of the frame count).
+Steps 2 and 3 subsample long calibration videos evenly in time
+(``MAX_VIEWS_PER_CAMERA`` views per camera for the intrinsics,
+``MAX_JOINT_FRAMES`` for the joint solve, whose cost grows with the cube of the
+frame count); the bundle adjustment, linear in the frame count, takes them all.
 
 The target is rescaled internally to a span of 1 (OpenCV normalizes object
 points by their squared span and rejects millimetre-sized boards as
@@ -40,6 +46,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import Progress, silent
+from pipelines.bundle_adjust import refine_rig
 from pipelines.cameras import Camera, CameraSet
 
 #: A view is used only with at least this many target points (PnP and the
@@ -59,7 +66,12 @@ MAX_JOINT_FRAMES = 100
 #: At most this many views per camera (evenly spaced) go into its intrinsics fit.
 MAX_VIEWS_PER_CAMERA = 200
 MODELS = ("standard", "rational")
-_MODEL_FLAGS = {"standard": 0, "rational": cv2.CALIB_RATIONAL_MODEL}
+_MODEL_FLAGS = {"standard": cv2.CALIB_FIX_K3, "rational": cv2.CALIB_RATIONAL_MODEL}
+#: Distortion coefficients refined by the bundle adjustment, in OpenCV's order k1 k2 p1 p2 k3 [k4 k5 k6]:
+#: the standard model keeps k3 = 0 (calibration videos cannot tell it from k1, k2).
+_FREE_DIST = {"standard": (1, 1, 1, 1, 0), "rational": (1, 1, 1, 1, 1, 1, 1, 1)}
+#: Distortion vector length per model.
+_DIST_LEN = {"standard": 5, "rational": 8}
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-10)
 
 
@@ -122,9 +134,10 @@ class CalibrationResult:
     reported on its joint frames.  ``frames_used``: per camera, views used.
     ``frames`` (B,): every frame in which some camera saw the target;
     ``per_view_err_px`` (C, B): RMS per view, NaN where not used;
-    ``joint`` (B,) bool: frame entered the joint solve; ``board_R`` (B, 3, 3),
-    ``board_t_mm`` (B, 3): target pose in the world (target -> world), NaN
-    where the frame was not in the joint solve."""
+    ``joint`` (B,) bool: frame entered calibrateMultiview (the initialization;
+    the bundle adjustment uses every frame); ``board_R`` (B, 3, 3),
+    ``board_t_mm`` (B, 3): target pose in the world (target -> world) from the
+    bundle adjustment."""
 
     camera_set: CameraSet
     rms_px: dict[str, float]
@@ -204,17 +217,16 @@ def _evenly(items: list, n_max: int) -> list:
 
 
 def _intrinsics(views: dict[int, View], target: np.ndarray, size: tuple[int, int], flags: int, name: str):
-    """K, dist and the board pose of each view used (at most MAX_VIEWS_PER_CAMERA views)."""
+    """K (3, 3) and dist of one camera from at most MAX_VIEWS_PER_CAMERA of its views."""
     frames = _evenly(sorted(views), MAX_VIEWS_PER_CAMERA)
     obj = [target[views[f][0]].astype(np.float32) for f in frames]
     img = [views[f][1].astype(np.float32).reshape(-1, 1, 2) for f in frames]
     try:
-        _, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None, flags=flags, criteria=_CRITERIA)
+        _, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=flags, criteria=_CRITERIA)
     except cv2.error as exc:
         raise InputError(f"the {name} camera could not be calibrated ({exc.err}): record its calibration video "
                          "again with the board filling more of the image at different tilts") from None
-    poses = {f: (np.asarray(r).ravel(), np.asarray(t).ravel()) for f, r, t in zip(frames, rvecs, tvecs)}
-    return K, dist.ravel(), poses
+    return K, dist.ravel()
 
 
 def _joint_points(cams: list[int], views: list[dict[int, View]], frame: int, n_points: int, spread_min: float,
@@ -271,30 +283,6 @@ def _joint_frames(views: list[dict[int, View]], frames: np.ndarray, seen: np.nda
     return joint, obj_points, img_points, mask
 
 
-def _view_errors(cameras: list[Camera], views, frames, seen, joint, board_R, board_t, own_poses, target):
-    """Per view RMS (C, B) px and per camera the squared errors of every point it saw: joint
-    frames with the joint board pose, single-camera frames with that camera's own pose."""
-    C, B = seen.shape
-    per_view = np.full((C, B), np.nan)
-    sq_errors: list[list[np.ndarray]] = [[] for _ in range(C)]
-    for c, cam in enumerate(cameras):
-        for b, f in enumerate(frames):
-            if not seen[c, b]:
-                continue
-            ids, uv = views[c][int(f)]
-            if joint[b]:
-                pred = cam.project(target[ids] @ board_R[b].T + board_t[b])
-            elif int(f) in own_poses[c]:
-                rvec, tvec = own_poses[c][int(f)]
-                pred = cv2.projectPoints(target[ids].reshape(-1, 1, 3), rvec, tvec, cam.K, cam.dist)[0].reshape(-1, 2)
-            else:  # a view left out of the subsets: not used
-                continue
-            sq = ((pred - uv) ** 2).sum(-1)
-            per_view[c, b] = float(np.sqrt(sq.mean()))
-            sq_errors[c].append(sq)
-    return per_view, sq_errors
-
-
 def _rms(errors: list[np.ndarray]) -> float:
     if not errors:
         return float("nan")
@@ -323,12 +311,11 @@ def calibrate_cameras(inp: CalibrationInput, model: str = "standard", progress: 
     _check_connected(inp.camera_names, shared)
 
     flags = _MODEL_FLAGS[model]
-    Ks, dists, own_poses = [], [], []
+    Ks, dists = [], []
     for c in range(C):
-        K, dist, poses = _intrinsics(views[c], target, tuple(inp.size_px[c]), flags, inp.camera_names[c])
+        K, dist = _intrinsics(views[c], target, tuple(inp.size_px[c]), flags, inp.camera_names[c])
         Ks.append(K)
-        dists.append(dist)
-        own_poses.append(poses)
+        dists.append(dist[:_DIST_LEN[model]])
         progress(stage, c + 1, C + 2)
 
     span = inp.target.span_mm
@@ -360,7 +347,8 @@ def calibrate_cameras(inp: CalibrationInput, model: str = "standard", progress: 
         board_R[b] = cv2.Rodrigues(np.asarray(rvecs0[j], np.float64))[0]
         board_t[b] = np.asarray(tvecs0[j], np.float64).ravel() * span
 
-    per_view, sq_errors = _view_errors(cameras, views, frames, seen, joint, board_R, board_t, own_poses, target)
+    cameras, board_R, board_t, per_view, sq_errors = refine_rig(cameras, views, frames, seen, joint, board_R,
+                                                                board_t, target, _FREE_DIST[model])
     rms = {name: _rms(sq_errors[c]) for c, name in enumerate(inp.camera_names)}
     overall = _rms([e for errs in sq_errors for e in errs])
     progress(stage, C + 2, C + 2)

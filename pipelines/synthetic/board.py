@@ -22,16 +22,26 @@ from scipy.spatial.transform import Rotation
 
 from pipelines.synthetic.rig import pivot_world_mm
 
-CALIBRATION_S = 7.0
+#: Length of the calibration video, s (a careful operator's sweep, kept short for the sample capture).
+CALIBRATION_S = 10.0
 #: White margin around the printed squares, mm, and print resolution, px/mm.
 BOARD_MARGIN_MM = 10.0
 PRINT_PX_PER_MM = 8.0
 #: Swing of the board's yaw from facing the left pair to facing the right pair, deg;
-#: and the wiggle amplitudes (deg) of yaw, pitch, roll.
+#: and the wiggle amplitudes (deg) of yaw, pitch, roll: together up to ~45 deg of tilt about both
+#: board axes in every camera, which is what pins down focal length and principal point.
 YAW_SWING_DEG = 22.0
-WIGGLE_DEG = (12.0, 24.0, 16.0)
-#: Excursions of the board centre (mm) across, up-down and in depth, around the rig pivot.
-TRAVEL_MM = (60.0, 42.0, 80.0)
+WIGGLE_DEG = (22.0, 40.0, 30.0)
+#: Wiggle frequencies (Hz) of yaw, pitch, roll; incommensurate so the tilts combine freely.
+WIGGLE_HZ = (0.55, 0.42, 0.31)
+#: Excursions of the board centre (mm) across, up-down and in depth, around the rig pivot,
+#: and their frequencies (Hz): fast enough that each half of the sweep (facing one camera pair)
+#: reaches every image corner of both cameras.
+TRAVEL_MM = (75.0, 55.0, 100.0)
+TRAVEL_HZ = (0.23, 0.37, 0.17)
+#: Mean depth of the board centre relative to the rig pivot, mm (< 0: nearer the cameras, so
+#: the board fills more of each image).
+DEPTH_OFFSET_MM = -40.0
 
 
 @dataclass(frozen=True)
@@ -82,14 +92,14 @@ def board_path(t_s: np.ndarray, spec: BoardSpec, seed_phase: float = 0.0) -> tup
     t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
     u = np.clip(t / CALIBRATION_S, 0.0, 1.0)
     # yaw < 0 turns the printed face towards +x (the left camera)
-    yaw = -YAW_SWING_DEG * np.cos(np.pi * u) + WIGGLE_DEG[0] * np.sin(2 * np.pi * 0.55 * t + seed_phase)
-    pitch = WIGGLE_DEG[1] * np.sin(2 * np.pi * 0.42 * t + 0.7 + seed_phase)
-    roll = WIGGLE_DEG[2] * np.sin(2 * np.pi * 0.31 * t + 1.9 + seed_phase)
+    yaw = -YAW_SWING_DEG * np.cos(np.pi * u) + WIGGLE_DEG[0] * np.sin(2 * np.pi * WIGGLE_HZ[0] * t + seed_phase)
+    pitch = WIGGLE_DEG[1] * np.sin(2 * np.pi * WIGGLE_HZ[1] * t + 0.7 + seed_phase)
+    roll = WIGGLE_DEG[2] * np.sin(2 * np.pi * WIGGLE_HZ[2] * t + 1.9 + seed_phase)
     R = Rotation.from_euler("yxz", np.stack([yaw, pitch, roll], axis=1), degrees=True).as_matrix()
     centre = pivot_world_mm()[None, :] + np.stack([
-        TRAVEL_MM[0] * np.sin(2 * np.pi * 0.23 * t + 0.4 + seed_phase),
-        TRAVEL_MM[1] * np.sin(2 * np.pi * 0.37 * t + 1.1),
-        -40.0 + TRAVEL_MM[2] * np.sin(2 * np.pi * 0.17 * t + 2.2)], axis=1)
+        TRAVEL_MM[0] * np.sin(2 * np.pi * TRAVEL_HZ[0] * t + 0.4 + seed_phase),
+        TRAVEL_MM[1] * np.sin(2 * np.pi * TRAVEL_HZ[1] * t + 1.1),
+        DEPTH_OFFSET_MM + TRAVEL_MM[2] * np.sin(2 * np.pi * TRAVEL_HZ[2] * t + 2.2)], axis=1)
     w_mm, h_mm = spec.size_mm
     board_centre = np.array([0.5 * w_mm, 0.5 * h_mm, 0.0])
     t_mm = centre - np.einsum("bij,j->bi", R, board_centre)

@@ -63,9 +63,11 @@ def test_real_fixture_matches_published_poses(shared_fixtures):
         assert rotation_error_deg(R_gt, cam.R) <= 1.0
         centre_err_mm = np.linalg.norm(-R_gt.T @ t_gt - cam.centre_mm)
         assert centre_err_mm <= 10.0
-        # what we measure here (docs/geometry.md): 0.001 deg, 0.005 mm; keep a margin
-        assert rotation_error_deg(R_gt, cam.R) <= 0.05
-        assert centre_err_mm <= 1.0
+        # the published poses are OpenCV's own estimate with per-camera intrinsics, not the truth; the
+        # bundle adjustment refines the intrinsics jointly and lands 0.13 / 0.07 deg and 1.5 / 1.8 mm
+        # from them (docs/geometry.md) at the same RMS; keep a margin
+        assert rotation_error_deg(R_gt, cam.R) <= 0.2
+        assert centre_err_mm <= 3.0
     assert result.frames_used == {"cam_0": 45, "cam_1": 47, "cam_3": 44}
     seen = np.isfinite(result.per_view_err_px)
     assert seen.sum() == 45 + 47 + 44
@@ -189,10 +191,11 @@ def test_long_videos_are_subsampled_evenly(monkeypatch):
     assert result.joint.sum() == 10
     joint_frames = result.frames[result.joint]
     assert joint_frames[0] == result.frames[0] and np.all(np.diff(joint_frames) >= 3)  # spread over the video
-    # front: 12 views for its intrinsics + joint frames outside them; a view in neither is unused
+    # the subsets only start the solve: the bundle adjustment uses every usable view
     used = np.isfinite(result.per_view_err_px)
     assert result.frames_used == {n: int(used[c].sum()) for c, n in enumerate(inp.camera_names)}
-    assert 12 <= result.frames_used["front"] < 36
+    assert result.frames_used == {n: len(d) for n, d in zip(inp.camera_names, inp.detections)}
+    assert np.all(np.isfinite(result.board_t_mm))
     assert rotation_error_deg(rig[1][0], result.camera_set[1].R) < 1.0
 
 

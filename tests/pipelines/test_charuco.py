@@ -197,9 +197,8 @@ def test_default_step_bounds_the_frames_searched(rendered_videos, monkeypatch):
 
 
 # --- the synthetic speaker's calibration videos, when present ------------------------------------------
-@pytest.mark.xfail(strict=True, reason="issue 4 target (centre <= 1 mm, rotation <= 0.2 deg) not met yet on the "
-                   "sample capture: see docs/benchmarks.md")
 def test_sample_capture_calibration_meets_the_issue_target():
+    """Issue 4: centre <= 1 mm, rotation <= 0.2 deg per camera (docs/geometry.md, Figures)."""
     h5py = pytest.importorskip("h5py")
     folder = ROOT / "sample_videos"
     truth_path = folder / "truth.h5"
