@@ -90,16 +90,21 @@ class LensModel:
         """Supersampled ideal canvas (SUPERSAMPLE*Hc, SUPERSAMPLE*Wc) float grey levels
         0..255 -> the frame (H, W) uint8.  ``rng`` draws the sensor noise (None: no noise)."""
         wc, hc = self.canvas_size_px
-        img = cv2.resize(canvas.astype(np.float32), (wc, hc), interpolation=cv2.INTER_AREA)
+        img = cv2.resize(np.asarray(canvas, dtype=np.float32), (wc, hc), interpolation=cv2.INTER_AREA)
         img = cv2.remap(img, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         if self.options.defocus_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), self.options.defocus_sigma_px)
-        img = img * self.gain
+        img *= self.gain
         if self.options.noise and rng is not None:
-            sigma = np.sqrt(self.options.read_noise ** 2 + self.options.shot_noise_gain * np.maximum(img, 0.0))
-            img = img + sigma * rng.standard_normal(img.shape, dtype=np.float32)
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-
+            noise = rng.standard_normal(img.shape, dtype=np.float32)
+            var = np.maximum(img, 0.0)
+            var *= np.float32(self.options.shot_noise_gain)
+            var += np.float32(self.options.read_noise ** 2)
+            noise *= np.sqrt(var, out=var)
+            img += noise
+        np.rint(img, out=img)
+        np.clip(img, 0, 255, out=img)
+        return img.astype(np.uint8)
 
 def ideal_canvas_px(camera: Camera, xyz_cam_mm: np.ndarray, margin_px: int) -> np.ndarray:
     """Ideal (undistorted) canvas pixel positions (N, 2) of camera-frame points (N, 3)."""

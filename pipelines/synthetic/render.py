@@ -37,6 +37,10 @@ WALL_ALBEDO = 0.42
 LIGHTS = (((0.45, -0.55, -0.70), 0.66), ((-0.75, -0.15, -0.65), 0.30), ((0.0, 0.9, -0.45), 0.08))
 AMBIENT = 0.26
 SPECULAR, SPECULAR_POWER = 0.06, 16.0
+#: OpenGL multisampling of the render window: none.  Edges are anti-aliased by SUPERSAMPLE
+#: (imaging.py) instead: llvmpipe's 4x MSAA at 1x supersampling was measured 3x slower than
+#: 2x supersampling for the same marker accuracy.
+MULTI_SAMPLES = 0
 
 
 def projection_matrix(camera: Camera, margin_px: int) -> np.ndarray:
@@ -94,10 +98,10 @@ class SceneRenderer:
         w, h = cameras[0].size_px
         self.canvas_px = (SUPERSAMPLE * (w + 2 * margin_px), SUPERSAMPLE * (h + 2 * margin_px))
         self._projections = [projection_matrix(c, margin_px) for c in cameras]
-        pv.global_theme.multi_samples = 0
+        pv.global_theme.multi_samples = MULTI_SAMPLES
         self.plotter = pv.Plotter(off_screen=True, window_size=self.canvas_px, lighting="none")
         self.window = self.plotter.ren_win
-        self.window.SetMultiSamples(0)
+        self.window.SetMultiSamples(MULTI_SAMPLES)
         self.window.SetAlphaBitPlanes(1)
         self.renderer = self.plotter.renderer
         self.renderer.SetBackground(0.0, 0.0, 0.0)
@@ -188,14 +192,24 @@ class SceneRenderer:
                 m.SetElement(i, j, float(self._projections[index][i, j]))
         self._camera.SetExplicitProjectionTransformMatrix(m)
 
-    def _render_rgba(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+    def _render_raw(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         self._use_camera(index)
         self.window.Render()
         w, h = self.canvas_px
         arr = vtk.vtkUnsignedCharArray()
         self.window.GetRGBACharPixelData(0, 0, w - 1, h - 1, 0, arr, 0)
         img = vtk_to_numpy(arr).reshape(h, w, 4)[::-1]
-        return img[..., 0].astype(np.float32), img[..., 3].astype(np.float32) / 255.0
+        return img[..., 0], img[..., 3]
+
+    def _render_rgba(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        grey, alpha = self._render_raw(index)
+        return grey.astype(np.float32), alpha.astype(np.float32) / 255.0
+
+    def render_raw(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Render camera ``index`` without the wall: the supersampled canvas (Hs, Ws) uint8
+        grey levels (premultiplied by coverage) and its coverage (Hs, Ws) uint8 (255 = covered),
+        as views of one read-back buffer; sum sub-frames and call :meth:`composite_sum`."""
+        return self._render_raw(index)
 
     def render(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Render camera ``index`` without the wall: the supersampled canvas (Hs, Ws) float32
@@ -205,6 +219,20 @@ class SceneRenderer:
     def composite(self, index: int, grey: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """The scene over camera ``index``'s wall: ``grey + (1 - alpha) * wall`` (premultiplied)."""
         return grey + (1.0 - alpha) * self._walls[index]
+
+    def composite_sum(self, index: int, grey_sum: np.ndarray, alpha_sum: np.ndarray, n: int) -> np.ndarray:
+        """The mean of ``n`` raw renders (:meth:`render_raw`) over camera ``index``'s wall:
+        ``grey_sum / n + (1 - alpha_sum / (255 n)) * wall``, (Hs, Ws) float32 grey levels.
+        ``grey_sum``, ``alpha_sum`` (Hs, Ws) integer sums of the sub-frames' channels."""
+        wall = self._walls[index]
+        out = np.multiply(alpha_sum, np.float32(-1.0 / (255.0 * n)), dtype=np.float32)
+        out += 1.0
+        out *= wall
+        if n == 1:
+            out += grey_sum
+        else:
+            out += np.multiply(grey_sum, np.float32(1.0 / n), dtype=np.float32)
+        return out
 
     def depth_at(self, canvas_px: np.ndarray) -> np.ndarray:
         """Depth (mm along the optical axis) of the last render at ideal canvas pixels

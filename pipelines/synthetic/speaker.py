@@ -88,6 +88,11 @@ class Speaker:
         """Snapped neutral marker positions (K, 3), head frame."""
         return self.neutral.markers_mm
 
+    def marker_skin_mm(self, params: np.ndarray) -> np.ndarray:
+        """Where the markers sit on the skin (K, 3) mm, head frame, at ``params`` (P,): the
+        marker centres without their lift off the skin (no normals: cheap, for motion tests)."""
+        return self.markers.centre @ self.deformer.deform(params)
+
     def state(self, params: np.ndarray) -> SpeakerState:
         """The speaker at articulatory parameters ``params`` (P,)."""
         v = self.deformer.deform(params)

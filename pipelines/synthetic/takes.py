@@ -28,8 +28,11 @@ from pipelines.synthetic.speaker import Speaker
 
 #: Exposure time of a frame, s (1/100 s: bright studio lights).
 EXPOSURE_S = 0.010
-#: Marker motion over the exposure (px) above which the frame is motion-blurred.
-BLUR_THRESHOLD_PX = 0.6
+#: Marker motion over the exposure (px) above which the frame is motion-blurred.  Below it the
+#: smear (a box of length L, RMS L / sqrt(12) < 0.29 px) widens the lens's defocus PSF
+#: (imaging.DEFOCUS_SIGMA_PX, 0.5 px) by less than 16 %: not visible, and one render instead
+#: of BLUR_SAMPLES (about 16 % of the frames of a unit are blurred instead of 37 % at 0.6 px).
+BLUR_THRESHOLD_PX = 1.0
 #: Renders averaged for a motion-blurred frame (odd: the centre is one of them).
 BLUR_SAMPLES = 3
 MAX_VIEW_ANGLE_DEG = 70.0
@@ -69,6 +72,18 @@ def facing(normals: np.ndarray, points: np.ndarray, camera: Camera) -> np.ndarra
     to_cam = camera.centre_mm[None, :] - points
     to_cam /= np.linalg.norm(to_cam, axis=1, keepdims=True)
     return np.einsum("ij,ij->i", normals, to_cam) > np.cos(np.radians(MAX_VIEW_ANGLE_DEG))
+
+
+def _accumulate(acc: list, cov: list, c: int, grey: np.ndarray, alpha: np.ndarray, n: int) -> None:
+    """Add one raw render (uint8 grey and coverage (Hs, Ws)) to camera ``c``'s sums; with
+    ``n == 1`` sub-frame the views are kept as they are (no copy)."""
+    if n == 1:
+        acc[c], cov[c] = grey, alpha
+    elif acc[c] is None:
+        acc[c], cov[c] = grey.astype(np.uint16), alpha.astype(np.uint16)
+    else:
+        acc[c] += grey
+        cov[c] += alpha
 
 
 class TakeRenderer:
@@ -111,7 +126,8 @@ class TakeRenderer:
                 moved = np.nanmax(np.linalg.norm(uv_ends[0] - uv_ends[1], axis=1))
                 if np.isfinite(moved) and moved >= BLUR_THRESHOLD_PX:
                     times = t + EXPOSURE_S * ((np.arange(BLUR_SAMPLES) + 0.5) / BLUR_SAMPLES - 0.5)
-            acc, cov = [None] * len(self.cameras), [None] * len(self.cameras)
+            acc: list = [None] * len(self.cameras)
+            cov: list = [None] * len(self.cameras)
             for ts_ in times:
                 R, tt = bd.board_path(np.array([ts_]), spec)
                 world = pts @ R[0].T + tt[0]
@@ -120,11 +136,9 @@ class TakeRenderer:
                 self.scene.set_shading("board", rd.shade(normal, world, np.eye(3), np.zeros(3),
                                                          self.cameras[0].centre_mm))
                 for c in range(len(self.cameras)):
-                    grey, alpha = self.scene.render(c)
-                    acc[c] = grey if acc[c] is None else acc[c] + grey
-                    cov[c] = alpha if cov[c] is None else cov[c] + alpha
+                    _accumulate(acc, cov, c, *self.scene.render_raw(c), len(times))
             for c in range(len(self.cameras)):
-                canvas = self.scene.composite(c, acc[c] / len(times), cov[c] / len(times))
+                canvas = self.scene.composite_sum(c, acc[c], cov[c], len(times))
                 sinks[c](self.lenses[c].develop(canvas, rng))
             if progress is not None:
                 progress(i + 1, B)
@@ -137,8 +151,8 @@ class TakeRenderer:
             return np.array([t])
         half = 0.5 * EXPOSURE_S
         ends = np.array([t - half, t + half])
-        a = self.speaker.state(timeline.params_at(ends[:1])[0]).markers_mm
-        b = self.speaker.state(timeline.params_at(ends[1:])[0]).markers_mm
+        a = self.speaker.marker_skin_mm(timeline.params_at(ends[:1])[0])
+        b = self.speaker.marker_skin_mm(timeline.params_at(ends[1:])[0])
         Ra, ta = timeline.pose_at(ends, R0, HEAD_T0_MM)
         wa, wb = a @ Ra[0].T + ta[0], b @ Ra[1].T + ta[1]
         cam = self.cameras[0]
@@ -167,8 +181,8 @@ class TakeRenderer:
             times = self._sample_times(timeline, t, R0)
             truth.blur_samples[i] = len(times)
             centre = len(times) // 2
-            acc = [None] * C
-            cov = [None] * C
+            acc: list = [None] * C
+            cov: list = [None] * C
             for j, ts in enumerate(times):
                 params = timeline.params_at(np.array([ts]))[0]
                 if motion is not None:
@@ -189,14 +203,12 @@ class TakeRenderer:
                 # one shading per sub-frame (its specular highlight as the front camera sees it)
                 self.scene.set_shading("head", rd.shade(st.normals, st.points, R, tt, self.cameras[0].centre_mm, ao))
                 for c, cam in enumerate(self.cameras):
-                    grey, alpha = self.scene.render(c)
-                    acc[c] = grey if acc[c] is None else acc[c] + grey
-                    cov[c] = alpha if cov[c] is None else cov[c] + alpha
+                    _accumulate(acc, cov, c, *self.scene.render_raw(c), len(times))
                     if j == centre:
                         truth.uv_px[c, i] = cam.project(world)
                         truth.visible[c, i] = self._visible(c, world, n_world, truth.uv_px[c, i])
             for c in range(C):
-                canvas = self.scene.composite(c, acc[c] / len(times), cov[c] / len(times))
+                canvas = self.scene.composite_sum(c, acc[c], cov[c], len(times))
                 sinks[c](self.lenses[c].develop(canvas, rng))
             if progress is not None:
                 progress(i + 1, N)

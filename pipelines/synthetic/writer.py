@@ -20,6 +20,7 @@ from pipelines.cameras import Camera
 
 #: x264 constant rate factor of the recordings (lower = better, bigger files).
 DEFAULT_CRF = 20
+_PRESET = "fast"
 _X264_PARAMS = "threads=1:sliced-threads=0:lookahead-threads=1:rc-lookahead=10"
 
 
@@ -32,7 +33,7 @@ class VideoSink:
         self._gen = imageio_ffmpeg.write_frames(
             str(self.path), size_px, pix_fmt_in="gray", pix_fmt_out="yuv420p", fps=float(fps), quality=None,
             codec="libx264", macro_block_size=1, ffmpeg_log_level="error",
-            output_params=["-crf", str(int(crf)), "-preset", "medium", "-threads", "1", "-x264-params",
+            output_params=["-crf", str(int(crf)), "-preset", _PRESET, "-threads", "1", "-x264-params",
                            _X264_PARAMS, "-g", "50", "-bf", "2", "-fflags", "+bitexact", "-flags:v", "+bitexact",
                            "-map_metadata", "-1", "-movflags", "+faststart"])
         self._gen.send(None)

@@ -151,3 +151,13 @@ def test_head_mesh_is_closed_at_the_slit_corners_and_the_cavity_is_inside():
         phi = np.arctan2(p[0], p[2])
         s = surface_points(np.array([p[1]]), np.array([phi]))[0, 0]
         assert np.hypot(p[0], p[2]) < np.hypot(s[0], s[2]) - 1.0
+
+
+def test_marker_skin_positions_are_the_markers_without_their_lift(speaker):
+    from pipelines.synthetic.markers import MARKER_LIFT_MM
+
+    tl = unit_timeline(phone("bang"), FPS, 2)
+    for p in tl.params_at(tl.time_s[[0, len(tl.time_s) // 2]]):
+        st = speaker.state(p)
+        gap = np.linalg.norm(st.markers_mm - speaker.marker_skin_mm(p), axis=1)
+        np.testing.assert_allclose(gap, MARKER_LIFT_MM, atol=1e-9)

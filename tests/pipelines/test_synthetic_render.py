@@ -104,3 +104,25 @@ def test_hidden_markers_are_hidden(take):
         inside = (uv[:, 0] > 2) & (uv[:, 0] < w - 3) & (uv[:, 1] > 2) & (uv[:, 1] < h - 3)
         d = _match(dark_blobs(frames[right][i]), uv[inside], within_px=0.7)
         assert np.isinf(d).mean() > 0.6
+
+
+def test_summed_raw_renders_composite_like_the_mean_of_float_renders():
+    from types import SimpleNamespace
+
+    from pipelines.synthetic.render import SceneRenderer
+    from pipelines.synthetic.takes import _accumulate
+
+    rng = np.random.default_rng(5)
+    wall = rng.uniform(60, 140, (6, 8)).astype(np.float32)
+    scene = SimpleNamespace(_walls=[wall])
+    for n in (1, 3):
+        greys = rng.integers(0, 256, (n, 6, 8), dtype=np.uint8)
+        alphas = rng.integers(0, 256, (n, 6, 8), dtype=np.uint8)
+        acc, cov = [None], [None]
+        for g, a in zip(greys, alphas):
+            _accumulate(acc, cov, 0, g, a, n)
+        got = SceneRenderer.composite_sum(scene, 0, acc[0], cov[0], n)
+        mean_g, mean_a = greys.astype(np.float64).mean(0), alphas.astype(np.float64).mean(0) / 255.0
+        want = SceneRenderer.composite(scene, 0, mean_g, mean_a)
+        assert got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-3)
