@@ -6,7 +6,9 @@ For each capture (default: the committed sample_videos/; pass captures made with
 ``workbench sample OUT --seed S`` for unseen seeds) it builds the database into a
 temporary folder and prints, against ``truth.h5``:
 
-- 3D marker error (world frame): median and 95th percentile, mm;
+- 3D marker error (world frame): median and 95th percentile, mm; and the same after one rigid
+  alignment of the whole capture to the truth (the error of the shape, without the gauge error
+  of the front camera's own frame);
 - markers left NaN: share of marker-frames that at least two cameras see;
 - identity swaps: measured points nearer another marker's true position than their own;
 - rigid markers after normalization: RMS deviation from their mean position, mm;
@@ -59,6 +61,7 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
         build_s = time.perf_counter() - t
         db = read_database(out)
     errs, nan_visible, visible2, swaps, measured, rigid_dev = [], 0, 0, 0, 0, []
+    pairs = []  # (measured, true) points, for the gauge-free figure
     with h5py.File(capture / "truth.h5", "r") as f:
         rigid = None
         for kind, takes in (("units", db.units), ("sentences", db.sentences)):
@@ -67,6 +70,7 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
                 vis2 = f[f"{kind}/{name}/visible"][()].sum(axis=0) >= 2
                 ok = np.isfinite(rec.raw_xyz_mm[..., 0])
                 errs.append(np.linalg.norm(rec.raw_xyz_mm[ok] - truth[ok], axis=-1))
+                pairs.append((rec.raw_xyz_mm[ok], truth[ok]))
                 visible2 += vis2.sum()
                 nan_visible += (vis2 & ~ok).sum()
                 measured += ok.sum()
@@ -84,10 +88,18 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
             R, t = f[f"cameras/{name}/R"][()], f[f"cameras/{name}/t_mm"][()]
             cams[name] = (float(np.linalg.norm(-cam.R.T @ cam.t_mm + R.T @ t)), rotation_deg(R, cam.R))
     err = np.concatenate(errs)
+    # the world is the front camera as calibrated: one rigid motion of the whole reconstruction (the
+    # gauge) separates "the front camera's frame is off" from "the shape is off"
+    from pipelines.normalization import rigid_fit
+
+    src, dst = (np.concatenate(a) for a in zip(*pairs))
+    R, t, _ = rigid_fit(src, dst)
+    aligned = np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
     dev = np.concatenate(rigid_dev)
     dev = dev[np.isfinite(dev)]
     return {
         "median_mm": float(np.median(err)), "p95_mm": float(np.percentile(err, 95)),
+        "aligned_median_mm": float(np.median(aligned)), "aligned_p95_mm": float(np.percentile(aligned, 95)),
         "nan_of_visible": nan_visible / max(visible2, 1), "swaps": swaps, "measured": measured,
         "rigid_rms_mm": float(np.sqrt(np.mean(dev ** 2))), "cameras": cams, "build_s": build_s,
         "decode_s": decode_seconds(capture),
@@ -104,6 +116,8 @@ def main() -> None:
         m = measure(capture, args.jobs, args.tracker)
         print(f"capture {capture} (tracker {args.tracker}, jobs {args.jobs})")
         print(f"  3D error: median {m['median_mm']:.3f} mm, p95 {m['p95_mm']:.3f} mm over {m['measured']} points")
+        print(f"  after one rigid alignment of the whole capture: median {m['aligned_median_mm']:.3f} mm, "
+              f"p95 {m['aligned_p95_mm']:.3f} mm")
         print(f"  NaN where >= 2 cameras see the marker: {m['nan_of_visible']:.2%}; identity swaps: {m['swaps']}")
         print(f"  rigid markers after normalization: RMS deviation {m['rigid_rms_mm']:.3f} mm")
         for name, (centre, rot) in m["cameras"].items():
