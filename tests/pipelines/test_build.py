@@ -44,8 +44,9 @@ def truth_world(root: Path, name: str, kind: str = "units") -> tuple[np.ndarray,
         return g["xyz_world_mm"][()], g["visible"][()]
 
 
-ACCURACY_GAP = ("issue 4 target not met yet: calibration leaves ~1 mm of systematic 3D error and labeling "
-                "leaves ~20% of visible marker-frames unmeasured (bench/bench_build.py, docs/benchmarks.md)")
+ACCURACY_GAP = ("issue 4 target not met yet: 3D median 0.34 mm in the world frame (the front camera's "
+                "principal point ~0.5 px off turns the world; 0.10 mm after one rigid alignment), and ~7% of "
+                "visible marker-frames unmeasured (bench/bench_build.py, docs/benchmarks.md)")
 
 
 @pytest.mark.xfail(strict=True, reason=ACCURACY_GAP)
@@ -70,7 +71,6 @@ def test_build_recovers_the_true_3d_markers(built):
     assert measured / visible2 >= 0.99
 
 
-@pytest.mark.xfail(strict=True, reason=ACCURACY_GAP)
 def test_build_recovers_the_true_cameras(built):
     root, db_path, _, _ = built
     db = read_database(db_path)
@@ -81,6 +81,23 @@ def test_build_recovers_the_true_cameras(built):
             angle = np.degrees(np.arccos(np.clip((np.trace(R.T @ cam.R) - 1) / 2, -1, 1)))
             assert np.linalg.norm(centre - centre_true) <= 1.0, name
             assert angle <= 0.2, name
+
+
+def test_second_labeling_pass_uses_the_speakers_template(built):
+    root, _, events, _ = built
+    work = root / "work"
+    template = json.loads((work / "speaker_template.json").read_text())
+    assert len(template["template_mm"]) == 56 and sum(template["measured"]) >= 50
+    gained = 0
+    for unit in sorted((root / "units").iterdir()):
+        first = json.loads((work / "units" / unit.name / "labels_pass1.json").read_text())
+        second = json.loads((work / "units" / unit.name / "labels.json").read_text())
+        n1 = sum(v is not None for cam in first["uv_px"] for uv in cam for v in uv[:1])
+        n2 = sum(v is not None for cam in second["uv_px"] for uv in cam for v in uv[:1])
+        gained += n2 - n1
+    assert gained > 0  # pass 2 names marker-views pass 1 missed
+    stages = [s for s, _, _ in events]
+    assert stages.index("labeling takes") < stages.index("building takes")  # all labelled before tracking
 
 
 def test_report_and_progress(built):
