@@ -26,6 +26,7 @@ from db.progress import Progress, silent
 from pipelines.cameras import CameraSet
 from pipelines.capture import Take
 from pipelines.edits import EditLog, TrackSet
+from pipelines.tracking.guides import lip_guide_groups
 from pipelines.workspace import Workspace, fingerprint
 
 TRACKERS = ("ssd", "lk")
@@ -152,16 +153,17 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    fp = fingerprint([], {"step": "track", **tracker.as_dict()}, [label_fp])
+    fp = fingerprint([], {"step": "track", "guides": "same-lip", **tracker.as_dict()}, [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
+    groups = lip_guide_groups(labels["marker_names"])  # a lost upper-lip marker follows the upper lip
     uv, conf, status = [], [], []
     for i, cam in enumerate(names):
         def report(stage, done, total, i=i, cam=cam):
             progress(f"tracking {take.name} ({cam})", i * max(total, 1) + done, len(names) * max(total, 1))
 
-        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report)
+        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report, guide_groups=groups)
         uv.append(result.uv_px)
         conf.append(result.confidence)
         status.append(result.status)

@@ -58,8 +58,10 @@ class LKTracker:
         return out.reshape(-1, 2).astype(np.float64), ok.reshape(-1).astype(bool)
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
-              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None) -> Track2D:
-        """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track`."""
+              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
+              guide_groups: np.ndarray | None = None) -> Track2D:
+        """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` is
+        accepted and unused: LK does not predict unseen markers)."""
         uv, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         out = Track2D.empty(len(frames), len(uv), frames.first_frame, self.settings)
         seeded = np.isfinite(uv).all(axis=1)

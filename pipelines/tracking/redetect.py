@@ -32,16 +32,24 @@ CLAIMED_FRACTION = 1.0
 OWNERSHIP = 0.5
 #: The second-nearest detection must be at least this many times farther than the nearest (ours).
 UNIQUE_RATIO = 2.0
-#: The detector's box reaches this far beyond the predictions (px).
+#: The detector's box reaches this far beyond the predictions (px) by default.
 BOX_MARGIN_PX = 2 * DEFAULT_MAX_DIAMETER_PX
+#: The box when the predictions follow the marker's own lip (guide groups given).  The detector's
+#: threshold is relative to the box's robust spread of darkness: a box hugging the open mouth (dark,
+#: high spread) missed the inner-upper-lip discs just above it (unit ``hao``, front view: 7 of 7
+#: missed at 28 px, 5 of 7 at 40 px, none from 60 px on).  Without same-lip predictions the blobs it
+#: adds were taken by wrong markers (5 swaps on unit ``ang``), so it is used only with them (ours).
+LIP_BOX_MARGIN_PX = 5 * DEFAULT_MAX_DIAMETER_PX
 
 
-def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diameter_px: float) -> np.ndarray:
+def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diameter_px: float,
+             box_margin_px: float = BOX_MARGIN_PX) -> np.ndarray:
     """Lost markers found again as detections.
 
     ``gray (H, W) uint8`` the frame; ``guess_px (L, 2)`` the lost markers' predicted positions
     (NaN = no prediction); ``seen_px (M, 2)`` the positions of the tracks seen in this frame;
-    ``diameter_px`` the markers' diameter.  Returns ``uv_px (L, 2)``: the detection's sub-pixel
+    ``diameter_px`` the markers' diameter; ``box_margin_px`` how far the detector's box reaches
+    beyond the predictions.  Returns ``uv_px (L, 2)``: the detection's sub-pixel
     centre, NaN where no detection is clearly the marker's."""
     guess = np.asarray(guess_px, float).reshape(-1, 2)
     out = np.full_like(guess, np.nan)
@@ -49,8 +57,8 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
     if not ok.any():
         return out
     h, w = gray.shape
-    lo = np.floor(guess[ok].min(axis=0) - BOX_MARGIN_PX).astype(int)
-    hi = np.ceil(guess[ok].max(axis=0) + BOX_MARGIN_PX).astype(int)
+    lo = np.floor(guess[ok].min(axis=0) - box_margin_px).astype(int)
+    hi = np.ceil(guess[ok].max(axis=0) + box_margin_px).astype(int)
     x0, y0 = max(lo[0], 0), max(lo[1], 0)
     x1, y1 = min(hi[0], w), min(hi[1], h)
     if x1 - x0 < 2 * DEFAULT_MAX_DIAMETER_PX or y1 - y0 < 2 * DEFAULT_MAX_DIAMETER_PX:

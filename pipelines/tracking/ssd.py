@@ -47,6 +47,7 @@ import numpy as np
 from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines.tracking.base import Track2D, check_request, stream_frames
+from pipelines.tracking.guides import check_guide_groups
 from pipelines.tracking.ssd_run import PROGRESS_EVERY, Run, check_complete, match_confidence
 
 #: eq. 1, m: mask width, px (the paper gives no value; ours: a ~6 px marker and a ring of skin).
@@ -94,14 +95,19 @@ class SSDTracker:
                     marker_diameter_px=self.marker_diameter_px, **self.options)
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
-              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None) -> Track2D:
+              direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
+              guide_groups: np.ndarray | None = None) -> Track2D:
         """Track ``start_uv_px (K, 2)`` (NaN = no start) from ``start_frame`` in ``direction`` up to
-        ``stop_frame`` (exclusive; None = the end, or frame 0 backward).  Returns a :class:`Track2D`."""
+        ``stop_frame`` (exclusive; None = the end, or frame 0 backward).  ``guide_groups (K,) int``
+        (:mod:`pipelines.tracking.guides`, e.g. ``lip_guide_groups(names)``): an unseen marker's
+        prediction follows seen markers of its own group only (None = any neighbour).  Returns a
+        :class:`Track2D`."""
         uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
+        groups = check_guide_groups(guide_groups, len(uv0))
         out = Track2D.empty(len(frames), len(uv0), frames.first_frame, self.settings)
         if not np.isfinite(uv0).all(axis=1).any():
             return out  # NaN in, NaN out: nothing to follow in this view
-        run = Run(self, uv0)
+        run = Run(self, uv0, groups)
         stage = f"tracking {Path(video_path).name}"
         done = 0
         for index, gray in stream_frames(video_path, frames):

@@ -14,8 +14,9 @@ import numpy as np
 from db.errors import InputError
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
+from pipelines.tracking.guides import ANY_GROUP, guide_order, guided_motion
 from pipelines.tracking.identity import SAME_BLOB_FRACTION, resolve_conflicts
-from pipelines.tracking.redetect import redetect
+from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
 
 #: A match is rejected (LOST) above this normalized residual to the anchor (NCC below 0.82).
 MAX_RESIDUAL = 0.6
@@ -67,9 +68,13 @@ VELOCITY_DAMPING = 0.8
 #: Gaussian weight sigma on the marker, as a fraction of its diameter (at least MIN_WEIGHT_SIGMA_PX).
 WEIGHT_SIGMA_FRACTION = 0.6
 MIN_WEIGHT_SIGMA_PX = 2.0
-#: Neighbours whose motion carries an unseen marker's prediction.
-GUIDE_NEIGHBOURS = 4
+#: An unseen marker's prediction follows its guides (``pipelines.tracking.guides``) when at least this
+#: many are seen, else its own damped velocity.
 MIN_GUIDES = 2
+#: A followed marker whose frame displacement differs from its guides' mean by more than this many
+#: diameters jumped onto another blob (ours: neighbouring discs are 1.4-1.7 diameters apart; the
+#: inner lip outruns the middle lip by up to ~0.5 diameter per frame when the mouth opens).
+MAX_GUIDE_DEVIATION = 1.0
 #: Frames between progress reports.
 PROGRESS_EVERY = 10
 
@@ -91,7 +96,7 @@ def check_complete(track: Track2D, frames: FrameRange, video_path: str | Path, d
 class Run:
     """The state of one tracking run (one video, one direction)."""
 
-    def __init__(self, tracker, uv0: np.ndarray):
+    def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray):
         self.t = tracker
         self.o = tracker.options
         self.half = tracker.mask_px // 2
@@ -106,13 +111,8 @@ class Run:
         self.unseen_for = np.zeros(k, int)  # frames since last seen
         self.lost_in_conflict = np.zeros(k, bool)
         self.pred = self.uv.copy()  # where an unseen marker is expected
-        seeds = np.where(self.has_seed[:, None], uv0, 0.0)
-        d = np.linalg.norm(seeds[:, None] - seeds[None], axis=-1)
-        d[~self.has_seed] = np.inf
-        d[:, ~self.has_seed] = np.inf
-        np.fill_diagonal(d, np.inf)
-        self.guides = np.argsort(d, axis=1)[:, :GUIDE_NEIGHBOURS]
-        self.guide_ok = np.take_along_axis(np.isfinite(d), self.guides, axis=1)
+        self.guides, self.guide_ok = guide_order(uv0, guide_groups)  # same-lip neighbours, nearest first
+        self.on_a_lip = np.asarray(guide_groups) != ANY_GROUP  # moves with its guides (the jump check)
 
     # --- start frame -------------------------------------------------------------------------
     def seed(self, gray: np.ndarray) -> None:
@@ -157,6 +157,9 @@ class Run:
             clash = np.isfinite(new_uv).all(axis=1) & ~keep
             new_uv[clash], status[clash], conf[clash] = np.nan, TrackStatus.CONFLICT, 0.0
         if self.o["occlusion"]:
+            if self.o["predict"]:  # judge and look for unseen markers where their own lip went this frame
+                guess = self._lip_prediction(old_uv, old_seen, guess, new_uv, status, conf)
+                view = self._covering(view, gray, guess, old_uv)
             self._reacquire(view, guess, new_uv, status, conf)
             if self.o["redetect"]:
                 self._redetect(gray, view, guess, new_uv, status, conf)
@@ -172,6 +175,38 @@ class Run:
             safe = np.where(seen_now[:, None], new_uv, 0.0)
             fresh = view.sample(safe, self.half)
             self.prev_templates[seen_now] = fresh[seen_now]
+
+    def _lip_prediction(self, old_uv: np.ndarray, old_seen: np.ndarray, guess: np.ndarray, new_uv: np.ndarray,
+                        status: np.ndarray, conf: np.ndarray) -> np.ndarray:
+        """Where each lip-group marker should be after this frame's motion of its seen same-lip guides
+        (:mod:`pipelines.tracking.guides`): last position + their mean displacement, (K, 2) px; ``guess``
+        for ``ANY_GROUP`` markers and with fewer than ``MIN_GUIDES`` guides seen.  A followed lip marker
+        that moved more than ``MAX_GUIDE_DEVIATION`` diameters unlike its guides jumped onto another
+        blob: it is made LOST (in place) and looked for again at this prediction."""
+        for _ in range(2):  # once more without the jumps: they must not guide the others
+            seen = np.isfinite(new_uv).all(axis=1)
+            both = seen & old_seen
+            disp = np.where(both[:, None], new_uv - old_uv, np.nan)
+            motion, counts = guided_motion(disp, self.guides, self.guide_ok)
+            # a marker in a conflict coasts (see _carry_predictions): its neighbour is the other track
+            guided = (counts >= MIN_GUIDES) & ~self.lost_in_conflict & (status != TrackStatus.CONFLICT)
+            off = np.linalg.norm(disp - motion, axis=1) > MAX_GUIDE_DEVIATION * self.diameter
+            jump = both & guided & self.on_a_lip & off
+            if not jump.any():
+                break
+            new_uv[jump], status[jump], conf[jump] = np.nan, TrackStatus.LOST, 0.0
+        base = np.where(old_seen[:, None], old_uv, self.pred)
+        use = guided & self.on_a_lip & np.isfinite(base).all(axis=1)
+        return np.where(use[:, None], base + motion, guess)
+
+    def _covering(self, view: pt.FrameView, gray: np.ndarray, guess: np.ndarray, old_uv: np.ndarray) -> pt.FrameView:
+        """``view``, or a new one when a prediction moved outside what it covers."""
+        g = guess[np.isfinite(guess).all(axis=1)]
+        h, w = view.img.shape
+        m = self._margin()
+        if len(g) == 0 or ((g >= [view.x0 + m, view.y0 + m]) & (g <= [view.x0 + w - m, view.y0 + h - m])).all():
+            return view
+        return pt.FrameView(gray, np.vstack([guess, old_uv]), m)
 
     def _flow_prediction(self, gray: np.ndarray, fallback: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """Where the seen markers went: pyramidal Lucas-Kanade with a window much larger than a marker
@@ -301,7 +336,8 @@ class Run:
         lost = np.flatnonzero(lost & view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), self.half + self.search_half))
         if len(lost) == 0:
             return
-        found = redetect(gray, guess[lost], new_uv[np.isfinite(new_uv).all(axis=1)], self.diameter)
+        margin = LIP_BOX_MARGIN_PX if self.on_a_lip.any() else BOX_MARGIN_PX  # see redetect.py
+        found = redetect(gray, guess[lost], new_uv[np.isfinite(new_uv).all(axis=1)], self.diameter, margin)
         hit = np.isfinite(found).all(axis=1)
         if not hit.any():
             return
@@ -338,11 +374,7 @@ class Run:
         ``MIN_GUIDES`` of them are seen, else with their own last velocity, damped every frame.  A marker
         lost in a conflict coasts on its own velocity: its neighbourhood holds the very track it ran into
         (two markers passing each other move apart, not together)."""
-        with np.errstate(invalid="ignore"):
-            nb = disp[self.guides]  # (K, G, 2)
-            nb[~self.guide_ok] = np.nan
-            counts = np.isfinite(nb[..., 0]).sum(axis=1)
-            mean = np.nansum(nb, axis=1) / np.maximum(counts, 1)[:, None]
+        mean, counts = guided_motion(disp, self.guides, self.guide_ok)
         coast = self.coast_vel * VELOCITY_DAMPING
         just_lost = self._seen() & ~seen_now
         self.lost_in_conflict = np.where(just_lost, status == TrackStatus.CONFLICT, self.lost_in_conflict)

@@ -49,3 +49,38 @@ def test_production_tracking_is_subpixel_and_never_swaps(unit):
     d_other[:, np.arange(k), np.arange(k)] = np.inf
     swapped = seen & (np.min(np.where(vis[:, None], d_other, np.inf), axis=2) + 1.0 < err)
     assert swapped.sum() == 0
+
+
+@pytest.fixture(scope="module")
+def opening_unit():
+    """Unit ``hao``, front view: the lips part 5 mm and the inner-upper-lip discs change look."""
+    truth = SAMPLE_CAPTURE / "truth.h5"
+    if not truth.is_file():
+        pytest.skip(f"{truth} not found: run `make sample-videos`")
+    with h5py.File(truth, "r") as h5:
+        if "hao" not in h5["units"]:
+            pytest.skip("sample capture has no unit 'hao'")
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in h5["layout/names"][()]]
+        uv, vis = h5["units/hao/uv_px"][0], h5["units/hao/visible"][0]
+    return SAMPLE_CAPTURE / "units" / "hao" / "front.mp4", uv, vis, names
+
+
+def test_same_lip_guides_keep_the_inner_upper_lip_when_the_lips_part(opening_unit):
+    from pipelines.tracking.guides import lip_guide_groups
+
+    path, uv, vis, names = opening_unit
+    start = np.where(vis[0, :, None], uv[0], np.nan)
+    inner_upper = np.array([n.startswith("lip_inner_upper") for n in names])
+    vis = vis & np.isfinite(start).all(axis=1)
+    reported = {}
+    for label, groups in (("any", None), ("lip", lip_guide_groups(names))):
+        track = SSDTracker().track(path, start, guide_groups=groups)
+        err = np.linalg.norm(track.uv_px - uv, axis=-1)
+        seen = vis & np.isfinite(err)
+        reported[label] = seen[:, inner_upper].sum() / vis[:, inner_upper].sum()
+        d_other = np.linalg.norm(track.uv_px[:, :, None] - uv[:, None], axis=-1)
+        d_other[:, np.arange(len(names)), np.arange(len(names))] = np.inf
+        assert not (seen & (np.min(np.where(vis[:, None], d_other, np.inf), axis=2) + 1.0 < err)).any()
+        assert np.median(err[seen]) < 0.2
+    assert reported["any"] < 0.5  # guided by the lower lip too: lost for most of the open-mouth frames
+    assert reported["lip"] >= 0.9

@@ -1,0 +1,49 @@
+"""Guides of unseen markers: same-lip neighbours only (pipelines.tracking.guides)."""
+
+import numpy as np
+import pytest
+
+from db.errors import InputError
+from pipelines.tracking.guides import (
+    ANY_GROUP,
+    LOWER_LIP,
+    UPPER_LIP,
+    check_guide_groups,
+    guide_order,
+    guided_motion,
+    lip_guide_groups,
+)
+
+
+def test_lip_guide_groups_from_names():
+    names = ["lip_inner_upper_c", "lip_outer_lower_l2", "lip_outer_corner_l", "lip_outer_philtrum", "chin_c"]
+    assert lip_guide_groups(names).tolist() == [UPPER_LIP, LOWER_LIP, ANY_GROUP, UPPER_LIP, ANY_GROUP]
+
+
+def test_upper_marker_follows_the_upper_lip_not_the_nearer_lower_one():
+    # marker 0 (upper, lost) sits 2 px above two lower-lip markers and 6 px below two upper-lip ones
+    seed = np.array([[0, 0], [-3, 2], [3, 2], [-3, -6], [3, -6]], float)
+    groups = np.array([UPPER_LIP, LOWER_LIP, LOWER_LIP, UPPER_LIP, UPPER_LIP])
+    order, allowed = guide_order(seed, groups)
+    disp = np.array([[np.nan, np.nan], [0, 3], [0, 3], [0, -2], [0, -2]])  # the lips part
+    motion, counts = guided_motion(disp, order, allowed)
+    assert counts[0] == 2 and motion[0] == pytest.approx([0, -2])
+    # without groups the two nearer lower-lip markers dominate: the prediction goes the wrong way
+    order_any, allowed_any = guide_order(seed, np.zeros(5, int))
+    motion_any, _ = guided_motion(disp, order_any, allowed_any, n_guides=2)
+    assert motion_any[0] == pytest.approx([0, 3])
+
+
+def test_any_group_takes_every_seen_neighbour_and_skips_unseeded():
+    seed = np.array([[0, 0], [1, 0], [np.nan, np.nan], [0, 5]])
+    order, allowed = guide_order(seed, np.array([ANY_GROUP, UPPER_LIP, LOWER_LIP, LOWER_LIP]))
+    disp = np.array([[0, 0], [2, 0], [9, 9], [0, 2]], float)
+    motion, counts = guided_motion(disp, order, allowed)
+    assert counts[0] == 2 and motion[0] == pytest.approx([1, 1])  # the unseeded marker is no guide
+    assert counts[1] == 0  # no other upper-lip marker
+
+
+def test_bad_guide_groups_are_refused():
+    with pytest.raises(InputError):
+        check_guide_groups([1, 2], 3)
+    assert check_guide_groups(None, 3).tolist() == [ANY_GROUP] * 3
