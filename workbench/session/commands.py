@@ -164,7 +164,10 @@ class Retrack(Command):
         if stop is not None and (stop - self.frame) * self.direction <= 1:
             raise InputError(f"frame {self.frame} is next to a fix or the end of the take: nothing to re-track")
         tracker = session.tracker or default_tracker()
-        result = tracker.track(session.video_path(self.cam), start, self.frame, self.direction, progress, stop)
+        from pipelines.tracking.guides import lip_guide_groups
+
+        result = tracker.track(session.video_path(self.cam), start, self.frame, self.direction, progress, stop,
+                               guide_groups=lip_guide_groups(tracks.marker_names))
         return self._edit_from(session, result)
 
     def _stop(self, session) -> int | None:
