@@ -272,7 +272,7 @@ class MainWindow(QMainWindow):
             return
         f = self.tracks.frame
         self.view3d.show_points(unit.xyz_mm[f], unit.reproj_err_px[f], unit.capture.layout,
-                                f"{unit.name} frame {f}:")
+                                f"{unit.name} frame {f}:", neutral_mm=unit.neutral_mm)
 
     # -- build steps ------------------------------------------------------------------------------
     def _run(self, label: str, job, reload: bool = True) -> bool:

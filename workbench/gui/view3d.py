@@ -120,13 +120,14 @@ class View3D(QWidget):
         self.renders = 0
         self.last_image: np.ndarray | None = None
 
-    def show_points(self, xyz_mm: np.ndarray, err_px: np.ndarray, layout, caption: str = "") -> None:
-        """Render world ``xyz_mm (K, 3)`` with reprojection errors ``err_px (K,)`` and the layout's
-        neutral shape."""
+    def show_points(self, xyz_mm: np.ndarray, err_px: np.ndarray, layout, caption: str = "",
+                    neutral_mm: np.ndarray | None = None) -> None:
+        """Render world ``xyz_mm (K, 3)`` with reprojection errors ``err_px (K,)`` beside the neutral
+        shape ``neutral_mm (K, 3)`` (canonical head frame; default: the layout's)."""
         if self.unavailable:
             return
         pts, head = to_head_frame(np.asarray(xyz_mm, float), layout)
-        neutral = layout.neutral_mm
+        neutral = layout.neutral_mm if neutral_mm is None else np.asarray(neutral_mm, float)
         if not head:  # place the neutral shape over the measured points for comparison
             flipped = neutral * (1.0, -1.0, -1.0)  # head frame (y up, z out) -> camera-like (y down, z in)
             seen_pts = pts[np.isfinite(pts).all(axis=1)]

@@ -90,6 +90,20 @@ class UnitSession:
                              f"{', '.join(list(capture.units)[:8])}")
         return cls(capture, Workspace.for_capture(capture.root, work_dir), take, **kwargs)
 
+    @property
+    def neutral_mm(self) -> np.ndarray:
+        """(K, 3) the speaker's measured neutral face (canonical head frame) from the last build's
+        labeling, else the layout's approximate one."""
+        from pipelines.take_steps import template_path
+
+        path = template_path(self.workspace)
+        if path.exists():
+            try:
+                return np.array(self.workspace.load_json(path)["template_mm"], dtype=float)
+            except (InputError, KeyError, ValueError):
+                pass
+        return self.capture.layout.neutral_mm
+
     def _load_cameras(self):
         path = self.workspace.calibration_path
         if not path.exists():
