@@ -8,26 +8,11 @@ import pytest
 from db.errors import InputError
 from db.layout import load_layout
 from synthesis.preview.renderer import PreviewRenderer
-from synthesis.preview.standin import standin_head
 
 LAYOUT = load_layout("paper56")
 NAMES = LAYOUT.names
 INDEX = {n: i for i, n in enumerate(NAMES)}
 SIZE = (320, 240)
-
-
-@pytest.fixture(scope="module")
-def head():
-    return standin_head(LAYOUT.neutral_mm, NAMES, grid=(100, 110))
-
-
-@pytest.fixture(scope="module")
-def rendering(head):
-    """Skips the module where off-screen rendering cannot start, saying why."""
-    try:
-        PreviewRenderer(None, head.neutral_mm, NAMES, size=(64, 48)).close()
-    except InputError as exc:
-        pytest.skip(str(exc))
 
 
 @pytest.fixture

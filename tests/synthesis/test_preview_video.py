@@ -12,7 +12,6 @@ import pytest
 
 from db.errors import Cancelled, InputError
 from db.layout import load_layout
-from synthesis.preview.standin import standin_head
 from synthesis.preview.video import _reorder, mp4_streams, render_video
 
 LAYOUT = load_layout("paper56")
@@ -21,21 +20,6 @@ INDEX = {n: i for i, n in enumerate(NAMES)}
 SIZE = (240, 180)
 FPS = 25.0
 FRAMES = 12
-
-
-@pytest.fixture(scope="module")
-def head():
-    return standin_head(LAYOUT.neutral_mm, NAMES, grid=(90, 100))
-
-
-@pytest.fixture(scope="module")
-def rendering(head):
-    from synthesis.preview.renderer import PreviewRenderer
-
-    try:
-        PreviewRenderer(None, head.neutral_mm, NAMES, size=(64, 48)).close()
-    except InputError as exc:
-        pytest.skip(str(exc))
 
 
 def animation(neutral: np.ndarray, frames: int = FRAMES, audio: Path | None = None) -> SimpleNamespace:
