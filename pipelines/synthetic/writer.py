@@ -20,7 +20,8 @@ from pipelines.cameras import Camera
 
 #: x264 constant rate factor of the recordings (lower = better, bigger files).
 DEFAULT_CRF = 20
-_PRESET = "fast"
+#: x264 speed preset: "veryfast" keeps encoding a small share of the render time (--units all < 5 min).
+_PRESET = "veryfast"
 _X264_PARAMS = "threads=1:sliced-threads=0:lookahead-threads=1:rc-lookahead=10"
 
 
