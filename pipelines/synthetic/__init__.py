@@ -9,10 +9,3 @@ and :mod:`head_mesh` (the face), :mod:`texture`, :mod:`markers`,
 (calibration video), :mod:`writer`, :mod:`presets`, :mod:`generate`.
 See docs/synthetic.md.
 """
-
-from importlib import metadata as _metadata
-
-try:
-    __version__ = _metadata.version("viseme-workbench")
-except _metadata.PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0"

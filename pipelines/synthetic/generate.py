@@ -21,8 +21,8 @@ from db.errors import InputError
 from db.layout import DEFAULT_LAYOUT, load_layout
 from db.phones import nearest_syllables, normalize_syllable, phone
 from db.progress import Progress, silent
+from db.schema import software_version
 from db.visemes import default_grouping, example_character
-from pipelines.synthetic import __version__
 from pipelines.synthetic import motion as mo
 from pipelines.synthetic.board import BoardSpec
 from pipelines.synthetic.imaging import distortion_margin_px
@@ -205,12 +205,13 @@ def generate_capture(request: SampleRequest, progress: Progress = silent) -> Pat
         write_toml(tmp / "capture.toml", capture_toml(
             SPEAKER_ID, request.fps, CAMERA_NAMES, DEFAULT_LAYOUT, board.to_toml(),
             {"generator": "workbench sample", "seed": int(request.seed), "preset": preset.name,
-             "truth": "truth.h5", "face_mesh": "face_mesh.ply", "software_version": __version__}))
+             "truth": "truth.h5", "face_mesh": "face_mesh.ply", "software_version": software_version()}))
         face_v, face_f = speaker.head.skin_surface()
         write_truth(tmp / "truth.h5",
                     attrs={"fps": float(request.fps), "seed": int(request.seed), "speaker": SPEAKER_ID,
                            "layout": DEFAULT_LAYOUT, "cameras": list(CAMERA_NAMES),
-                           "size_px": np.array(request.size_px, dtype=np.int64), "software_version": __version__},
+                           "size_px": np.array(request.size_px, dtype=np.int64),
+                           "software_version": software_version()},
                     names=layout.names, neutral_mm=speaker.neutral_mm, cameras=cameras,
                     units=results["unit"], sentences=results["sentence"], board_R=board_R, board_t_mm=board_t,
                     face_vertices_mm=face_v, face_faces=face_f,
