@@ -95,6 +95,9 @@ class PreviewRenderer:
         if self.mesh is not None:
             self.deformer = FaceDeformer(self.mesh.vertices_mm, self.roles.neutral_mm, roles=self.roles,
                                          faces=self.mesh.faces, kernel=kernel, influence_mm=influence_mm)
+        self._dot_offset_mm = np.zeros_like(self.roles.neutral_mm)
+        if self.mesh is not None:
+            self._dot_offset_mm = _onto_skin(self.mesh, self.roles.neutral_mm)
         self.missing_marker_frames = 0
         self.frames_rendered = 0
         try:
@@ -241,7 +244,7 @@ class PreviewRenderer:
             self._normals(self._vertices, self._normal_view)
             self._face_poly.GetPoints().Modified()
             self._face_poly.GetPointData().GetNormals().Modified()
-        self._marker_poly.points[:] = np.where(missing[:, None], self.roles.neutral_mm, xyz)
+        self._marker_poly.points[:] = np.where(missing[:, None], self.roles.neutral_mm, xyz) + self._dot_offset_mm
         self._marker_poly.GetPoints().Modified()
         if np.any(missing) or self._marker_poly.n_verts != len(missing):
             self._marker_poly.verts = self._marker_cells[~missing].ravel()
@@ -267,3 +270,26 @@ class PreviewRenderer:
 
     def __del__(self) -> None:
         self.close()
+
+
+#: How far a marker dot is lifted off the skin along the skin's outward normal (mm).
+DOT_LIFT_MM = 0.3
+
+
+def _onto_skin(mesh, neutral_mm: np.ndarray) -> np.ndarray:
+    """(K, 3) offsets that put each marker's dot on the mesh surface, lifted along its outward normal:
+    the database's neutral markers lie a millimetre or two off a speaker mesh (its canonical frame
+    comes from the layout's approximate rigid positions), and a dot under the skin is hidden.
+    Display only: the deformation is untouched."""
+    import pyvista as pv
+
+    cells = np.column_stack([np.full(len(mesh.faces), 3), mesh.faces]).ravel()
+    surface = pv.PolyData(np.asarray(mesh.vertices_mm, float), cells)
+    ok = np.isfinite(neutral_mm).all(axis=1)
+    offset = np.zeros_like(neutral_mm)
+    if ok.any():
+        cell, closest = surface.find_closest_cell(neutral_mm[ok], return_closest_point=True)
+        normals = surface.compute_normals(cell_normals=True, point_normals=False, auto_orient_normals=True,
+                                          consistent_normals=True)["Normals"][cell]
+        offset[ok] = closest + DOT_LIFT_MM * normals - neutral_mm[ok]
+    return offset
