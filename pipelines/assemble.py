@@ -33,7 +33,7 @@ from db.records import (
 from db.schema import software_version
 from pipelines.cameras import CameraSet
 from pipelines.capture import Capture, Take
-from pipelines.take_steps import load_labels, take_paths
+from pipelines.take_steps import take_paths
 from pipelines.workspace import Workspace
 
 HASH_CHUNK_BYTES = 1 << 20
@@ -119,10 +119,6 @@ def assemble_database(capture: Capture, ws: Workspace, cameras: CameraSet, units
         c.name: CameraRecord(c.name, c.K, c.dist, c.R, c.t_mm, c.size_px, cameras.rms_px.get(c.name, float("nan")))
         for c in cameras
     }
-    for take in units:
-        labels = load_labels(ws, take)
-        if labels["flagged"]:
-            warnings.append(f"unit {take.name}: {len(labels['flagged'])} marker label(s) flagged for checking")
     database = Database(
         speaker=capture.speaker, fps=capture.fps, layout_name=capture.layout.name,
         layout_names=tuple(capture.layout.names), neutral_mm=neutral_mm, cameras=camera_records,
