@@ -17,9 +17,13 @@ Method (vectorized over candidates):
 5. Consensus (``consensus=True``): the markers are many and alike.  When the candidates' contrasts
    split into two clear classes (Otsu on log contrast, class means ``CONTRAST_SPLIT`` apart), the
    faint class (skin texture, shadow spots) is dropped; then a candidate whose diameter is far from
-   the median's (a nostril, a pupil) is dropped.
-6. Centre: the darkness-weighted centroid with weights ``dark - CENTROID_LEVEL * p`` (zero at the
-   blob's edge, so the edge is symmetric and the centre unbiased for a disc) within the blob's reach.
+   the median's (a nostril, a pupil) is dropped.  (An inner-lip disc on the closed lips measures
+   long, the lip line joining it, and is dropped too: labeling pass 2 looks for it again without
+   the consensus, where the speaker's template expects it.)
+6. Centre: the darkness-weighted centroid with weights ``dark - start * p`` (zero at the blob's edge,
+   so the edge is symmetric and the centre unbiased for a disc) within the blob's reach; ``start`` is
+   ``CENTROID_LEVEL``, or just above the darkness of a line the blob touches (the lip line under an
+   inner-lip disc), so the line does not pull the centre.
 
 Pixels follow OpenCV: (u, v), pixel centres at integers.
 """
@@ -45,6 +49,11 @@ NOISE_SIGMAS = 6.0
 SHAPE_LEVEL = 0.7
 RING_LEVEL = 0.7
 CENTROID_LEVEL = 0.4
+#: A blob touching a dark line: its centroid weights start LINE_MARGIN above the line's darkness (the
+#: RING_PERCENTILE of the ring's darkness, as a fraction of the peak), at most MAX_CENTROID_LEVEL.
+RING_PERCENTILE = 90.0
+LINE_MARGIN = 0.1
+MAX_CENTROID_LEVEL = 0.8
 #: Least minor/major axis ratio (1 = circle); a disc seen at 70 degrees has 0.34, a marker on the lip
 #: line measures ~0.35 (the line's darkness joins it).
 MIN_AXIS_RATIO = 0.3
@@ -203,7 +212,12 @@ def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, 
     dark_ring = ((patch >= RING_LEVEL * peak[:, None, None]) & ring).sum(axis=(1, 2))
     ring_frac = dark_ring / np.maximum(ring.sum(axis=(1, 2)), 1)
     near = dist[None] <= (diameter / 2 + 1.5)[:, None, None]  # the blob's reach for the centroid
-    wgt = np.clip(patch - CENTROID_LEVEL * peak[:, None, None], 0, None) * near * _dilate3(blob)
+    # the weights start above whatever darkness reaches the ring (a lip line the disc touches), so
+    # the line does not pull the centre: an island's ring is bright and keeps CENTROID_LEVEL
+    ring_dark = np.nanpercentile(np.where(ring, patch, np.nan), RING_PERCENTILE, axis=(1, 2))
+    start = np.clip(np.maximum(CENTROID_LEVEL, ring_dark / np.maximum(peak, 1e-9) + LINE_MARGIN),
+                    CENTROID_LEVEL, MAX_CENTROID_LEVEL)
+    wgt = np.clip(patch - (start * peak)[:, None, None], 0, None) * near * _dilate3(blob)
     sw = np.maximum(wgt.sum(axis=(1, 2)), 1e-12)
     return {"peak": peak, "diameter": diameter, "ratio": ratio, "ring": ring_frac,
             "du": (wgt * dx).sum(axis=(1, 2)) / sw, "dv": (wgt * dy).sum(axis=(1, 2)) / sw}

@@ -97,12 +97,13 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
     by the build); without one, pass 1's labels stand.  Writes ``labels.json``; returns its fingerprint."""
     from pipelines.detection import Detections
     from pipelines.labeling import Labels, relabel_markers
+    from pipelines.video import read_frame
 
     paths = take_paths(ws, take)
     tpath = template_path(ws)
     template = ws.load_json(tpath) if tpath.is_file() else None
     key = None if template is None else ws.stored_fingerprint(tpath)
-    fp = fingerprint([], {"step": "relabel", "template": key}, [label_fp])
+    fp = fingerprint([], {"step": "relabel", "template": key, "look_again": True}, [label_fp])
     if ws.up_to_date(paths["labels"], fp):
         return fp
     first = _as_arrays(ws.load_json(paths["labels_pass1"]))
@@ -112,8 +113,9 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
         dets = {cam: Detections(*(np.asarray(first["detections"][cam][a], float).reshape(shape) for a, shape in
                                   (("uv_px", (-1, 2)), ("diameter_px", -1), ("contrast", -1), ("score", -1))))
                 for cam in names}
+        frames = {cam: read_frame(take.videos[cam], 0) for cam in names}
         labels = relabel_markers(dets, cameras, layout, np.array(template["template_mm"], float), labels,
-                                 measured=np.array(template["measured"], bool), progress=progress)
+                                 measured=np.array(template["measured"], bool), progress=progress, frames=frames)
     ws.save_json(paths["labels"], fp, _labels_payload(names, layout, labels))
     return fp
 

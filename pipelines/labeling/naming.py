@@ -29,8 +29,11 @@ FACE_VIEW_GATE_PX = 15.0
 VIEW_RATIO = 2.0
 #: Candidates closer than this to a marker's final position are the same blob, not rivals (mm).
 SAME_POINT_MM = 1.0
-#: Final triangulation: a view farther than this from the others' point is dropped (px).
-TRIANGULATION_OUTLIER_PX = 1.5
+#: Final triangulation: a view farther than this from the others' point is dropped (px).  First-frame
+#: detections are sub-pixel (median 0.1 px), so a view 1.1-1.2 px off is a neighbour's blob (a side
+#: view naming the lip corner it cannot see on the next marker's blob); at 1.5 px it was kept and the
+#: marker rejected for its reprojection error.
+TRIANGULATION_OUTLIER_PX = 0.8
 #: Confidence terms: full margin when the next candidate costs MARGIN_FULL_MM more than the chosen
 #: one; residual and reprojection terms ``1 - (x / max)^2``, the residual's max being
 #: RESIDUAL_SPREAD times the median residual of the assigned markers of its group (at least

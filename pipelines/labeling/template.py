@@ -9,7 +9,10 @@ starts on it.  :func:`relabel_markers` then
    re-fits: a wrong pass-1 name is an outlier, not a pull);
 2. projects the posed template into each view (markers facing the camera) and assigns detections
    one-to-one (Hungarian) within a gate of ``GATE_FRACTION`` of the local marker spacing in that
-   view; a second detection inside the gate makes the marker ambiguous there (not named).  Markers
+   view; a second detection inside the gate makes the marker ambiguous there (not named); a marker
+   with none in its gate gets a second chance at its clearly nearest free blob.  With the first
+   frames, a view is searched again without the detector's consensus where the template expects a
+   marker and no detection lies (:func:`look_again`: discs on the closed lips' line).  Markers
    the template does not know (never measured: filled from the layout, see :func:`speaker_template`)
    are assigned afterwards, among the detections left, with a wider gate and a ratio test;
 3. triangulates (outlier views dropped), refits the pose to the result and repeats once;
@@ -26,7 +29,7 @@ from scipy.spatial import cKDTree
 from db.layout import Layout
 from db.progress import Progress, silent
 from pipelines.cameras import CameraSet
-from pipelines.detection import Detections
+from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, Detections
 from pipelines.labeling.naming import (
     FLAG_CONFIDENCE,
     ONE_VIEW_FACTOR,
@@ -49,6 +52,11 @@ GATE_FRACTION = 0.35
 GATE_MIN_PX, GATE_MAX_PX = 1.0, 6.0
 #: Markers the template fills from the layout (never measured) get this fraction of the spacing.
 FILLED_GATE_FRACTION = 0.8
+#: Second chance for a measured marker with no detection in its gate (the template is off where pass
+#: 1 named a wrong blob in most units: ``lip_outer_upper_l4``, the outer lip corners, 3-4 px): its
+#: nearest blob within FILLED_GATE_FRACTION of the spacing (at most GATE_MAX_PX), when no marker took
+#: it, no other projection is nearer to it, and the next blob is SECOND_CHANCE_RATIO times farther.
+SECOND_CHANCE_RATIO = 1.5
 #: Robust pose: trimmed re-fits, keeping markers within max(POSE_TRIM_MIN_MM, POSE_TRIM_SPREAD x median).
 POSE_TRIM_MIN_MM = 1.0
 POSE_TRIM_SPREAD = 3.0
@@ -58,6 +66,12 @@ RELABEL_ROUNDS = 2
 #: Filling a never-measured marker: Gaussian-weighted (sigma, mm) mean offset of its measured
 #: neighbours between the speaker's face and the layout.
 FILL_SIGMA_MM = 6.0
+#: Looking again (:func:`look_again`): a marker with no detection within this many diameters of its
+#: projection is searched for without the detector's consensus, in a box this far around (px; the
+#: detector's threshold follows the box's spread of darkness: a box hugging the lips misses, see
+#: ``pipelines.tracking.redetect.LIP_BOX_MARGIN_PX``).
+LOOK_AGAIN_FRACTION = 0.3
+LOOK_AGAIN_BOX_MARGIN_PX = 5 * DEFAULT_MAX_DIAMETER_PX
 STAGE = "relabeling markers"
 
 
@@ -111,17 +125,27 @@ def _assign_view(proj: np.ndarray, uv: np.ndarray, filled: np.ndarray) -> tuple[
     gate = np.full(k, np.nan)
     if fin.sum() < 2 or not len(uv):
         return pick, gate
-    spacing = cKDTree(proj[fin]).query(proj[fin], k=2)[0][:, 1]
-    frac = np.where(filled[fin], FILLED_GATE_FRACTION, GATE_FRACTION)
-    gate[fin] = np.clip(frac * spacing, GATE_MIN_PX, np.where(filled[fin], np.inf, GATE_MAX_PX))
-    tree = cKDTree(uv)
+    spacing = np.full(k, np.nan)
+    spacing[fin] = cKDTree(proj[fin]).query(proj[fin], k=2)[0][:, 1]
+    frac = np.where(filled, FILLED_GATE_FRACTION, GATE_FRACTION)
+    gate[fin] = np.clip(frac * spacing, GATE_MIN_PX, np.where(filled, np.inf, GATE_MAX_PX))[fin]
     first = fin & ~filled
     sub = hungarian(proj[first], uv, np.zeros(len(uv)), gate=gate[first])
     pick[np.flatnonzero(first)] = sub
-    # a second detection inside the gate: the marker is ambiguous in this view
     if len(uv) > 1:
-        d = tree.query(np.nan_to_num(proj, nan=-1e6), k=2)[0]
-        pick[first & (d[:, 1] <= gate)] = -1
+        d, j = cKDTree(uv).query(np.nan_to_num(proj, nan=-1e6), k=2)
+        ambiguous = first & (d[:, 1] <= gate)  # a second detection inside the gate
+        pick[ambiguous] = -1
+        # second chance, for a marker with nothing in its gate: its nearest blob, when nobody took it,
+        # it is clearly the nearest, within the wide gate, and no other projection is nearer to it
+        free = np.ones(len(uv), bool)
+        free[pick[pick >= 0]] = False
+        owner = np.flatnonzero(fin)[cKDTree(proj[fin]).query(uv, k=1)[1]]  # (M,) nearest projected marker
+        wide = np.minimum(FILLED_GATE_FRACTION * spacing, GATE_MAX_PX)
+        again = first & (pick < 0) & ~ambiguous & free[j[:, 0]] & (owner[j[:, 0]] == np.arange(k))
+        again &= (d[:, 0] <= wide) & (d[:, 1] >= SECOND_CHANCE_RATIO * d[:, 0])
+        pick[again] = j[again, 0]
+        gate[again] = wide[again]
     rest = fin & filled
     if rest.any():
         free = np.setdiff1d(np.arange(len(uv)), pick[pick >= 0])
@@ -137,10 +161,12 @@ def _assign_view(proj: np.ndarray, uv: np.ndarray, filled: np.ndarray) -> tuple[
 
 def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layout: Layout,
                     template_mm: np.ndarray, first: Labels, measured: np.ndarray | None = None,
-                    progress: Progress = silent) -> Labels:
+                    progress: Progress = silent, frames: dict[str, np.ndarray] | None = None) -> Labels:
     """Pass 2: name the first frame's detections from the speaker's ``template_mm (K, 3)`` (canonical
     head frame, mm; ``measured (K,)`` False where it is only filled from the layout), posed on the
-    pass-1 labels ``first``.  Returns :class:`Labels` (camera order = ``cameras``); when the pose
+    pass-1 labels ``first``.  With the first frames (``frames``: camera name -> gray (H, W) uint8),
+    a view is searched again where the template expects a marker and no detection lies
+    (:func:`look_again`).  Returns :class:`Labels` (camera order = ``cameras``); when the pose
     cannot be fitted (fewer than 4 pass-1 markers in 3D) ``first`` is returned unchanged."""
     template = np.asarray(template_mm, float)
     k, n_cam = len(layout), len(cameras)
@@ -150,6 +176,13 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
     if pose is None:
         return first
     normals = template - HEAD_CENTRE_MM
+    if frames is not None:
+        pred = template @ pose[0].T + pose[1]
+        for c, cam in enumerate(cameras):
+            proj = np.where(_faces(cam, pred, normals @ pose[0].T)[:, None], cam.project(pred), np.nan)
+            extra = look_again(frames[cam.name], np.where(filled[:, None], np.nan, proj), uv_det[c],
+                               float(np.median(detections[cam.name].diameter_px)) if len(uv_det[c]) else 6.0)
+            uv_det[c] = np.vstack([uv_det[c], extra])
     for rnd in range(RELABEL_ROUNDS):
         progress(STAGE, rnd, RELABEL_ROUNDS + 1)
         R, t = pose
@@ -158,9 +191,7 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
         uv = np.full((n_cam, k, 2), np.nan)
         gates = np.full((n_cam, k), np.nan)
         for c, cam in enumerate(cameras):
-            to_cam = cam.centre_mm - pred
-            faces = (normal * to_cam).sum(1) / np.linalg.norm(normal, axis=1) / np.linalg.norm(to_cam, axis=1)
-            proj = np.where((faces > VISIBLE_COS)[:, None], cam.project(pred), np.nan)
+            proj = np.where(_faces(cam, pred, normal)[:, None], cam.project(pred), np.nan)
             pick, gates[c] = _assign_view(proj, uv_det[c], filled)
             # a pass-1 label inside the gate that pass 2 left open (ambiguous) is kept
             keep1 = (pick < 0) & np.isfinite(first.uv_px[c]).all(axis=1)
@@ -178,6 +209,47 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
         pose = new
     uv[~used & np.isfinite(xyz).all(axis=1)[None]] = np.nan  # a view that disagrees with the others
     return _score(uv, xyz, used, tri.per_view_err_px[:, 0], pred, cameras, gates, first, layout, progress)
+
+
+def _faces(cam, xyz: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(K,) bool: the markers at ``xyz (K, 3)`` with outward ``normal (K, 3)`` face camera ``cam``."""
+    to_cam = cam.centre_mm - xyz
+    cos = (normal * to_cam).sum(1) / np.linalg.norm(normal, axis=1) / np.linalg.norm(to_cam, axis=1)
+    return cos > VISIBLE_COS
+
+
+def look_again(gray: np.ndarray, proj: np.ndarray, uv_det: np.ndarray, diameter_px: float) -> np.ndarray:
+    """Detections to add to a view where the template expects a marker and none was found.
+
+    The detector's consensus drops a disc on the closed lips' dark line (the line joins it, so it
+    measures too large): where a projected marker (``proj (K, 2)`` px, NaN = not expected) has no
+    detection ``uv_det (M, 2)`` within ``LOOK_AGAIN_FRACTION`` of a marker diameter
+    (``diameter_px``), the detector runs again without the consensus, in the box around those
+    markers; a new blob is kept when it lies within that reach of such a marker and is not one of
+    ``uv_det``.  Returns ``(N, 2)`` px; the assignment then treats them like any detection."""
+    from pipelines.detection import detect_markers
+
+    fin = np.isfinite(proj).all(axis=1)
+    reach = LOOK_AGAIN_FRACTION * diameter_px
+    if len(uv_det):
+        near = cKDTree(uv_det).query(np.where(fin[:, None], proj, -1e6), k=1)[0] <= reach
+        fin &= ~near
+    if not fin.any():
+        return np.zeros((0, 2))
+    h, w = gray.shape
+    lo = np.maximum(np.floor(proj[fin].min(axis=0) - LOOK_AGAIN_BOX_MARGIN_PX), 0).astype(int)
+    hi = np.minimum(np.ceil(proj[fin].max(axis=0) + LOOK_AGAIN_BOX_MARGIN_PX), [w, h]).astype(int)
+    if (hi - lo < 2 * DEFAULT_MAX_DIAMETER_PX).any():
+        return np.zeros((0, 2))
+    new = detect_markers(gray, roi=(lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]), consensus=False).uv_px
+    if not len(new):
+        return np.zeros((0, 2))
+    if len(uv_det):  # the same blob as a detection we have
+        new = new[cKDTree(uv_det).query(new, k=1)[0] > SAME_BLOB_FRACTION * diameter_px]
+    if not len(new):
+        return np.zeros((0, 2))
+    close = cKDTree(proj[fin]).query(new, k=1)[0] <= reach
+    return new[close]
 
 
 def _score(uv, xyz, used, err_px, pred, cameras, gates, first: Labels, layout: Layout, progress) -> Labels:
