@@ -11,6 +11,9 @@ temporary folder and prints, against ``truth.h5``:
   of the front camera's own frame);
 - markers left NaN: share of marker-frames that at least two cameras see;
 - identity swaps: measured points nearer another marker's true position than their own;
+- the database's markers (canonical head frame, after head-motion removal) against the truth in the
+  synthetic speaker's head frame, after one rigid alignment of the whole capture (the two frames are
+  defined differently): what synthesis reads;
 - rigid markers after normalization: RMS deviation from their mean position, mm;
 - camera centre (mm) and rotation (deg) error of the calibration;
 - build wall time and peak RSS, and the ratio of the build time to decoding every video once
@@ -62,6 +65,7 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
         db = read_database(out)
     errs, nan_visible, visible2, swaps, measured, rigid_dev = [], 0, 0, 0, 0, []
     pairs = []  # (measured, true) points, for the gauge-free figure
+    head_pairs = []  # (database canonical, true head frame) points
     with h5py.File(capture / "truth.h5", "r") as f:
         rigid = None
         for kind, takes in (("units", db.units), ("sentences", db.sentences)):
@@ -71,6 +75,8 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
                 ok = np.isfinite(rec.raw_xyz_mm[..., 0])
                 errs.append(np.linalg.norm(rec.raw_xyz_mm[ok] - truth[ok], axis=-1))
                 pairs.append((rec.raw_xyz_mm[ok], truth[ok]))
+                canon = np.isfinite(rec.xyz_mm[..., 0])
+                head_pairs.append((rec.xyz_mm[canon], f[f"{kind}/{name}/xyz_head_mm"][()][canon]))
                 visible2 += vis2.sum()
                 nan_visible += (vis2 & ~ok).sum()
                 measured += ok.sum()
@@ -95,11 +101,15 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
     src, dst = (np.concatenate(a) for a in zip(*pairs))
     R, t, _ = rigid_fit(src, dst)
     aligned = np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
+    src, dst = (np.concatenate(a) for a in zip(*head_pairs))
+    R, t, _ = rigid_fit(src, dst)
+    head = np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
     dev = np.concatenate(rigid_dev)
     dev = dev[np.isfinite(dev)]
     return {
         "median_mm": float(np.median(err)), "p95_mm": float(np.percentile(err, 95)),
         "aligned_median_mm": float(np.median(aligned)), "aligned_p95_mm": float(np.percentile(aligned, 95)),
+        "head_median_mm": float(np.median(head)), "head_p95_mm": float(np.percentile(head, 95)),
         "nan_of_visible": nan_visible / max(visible2, 1), "swaps": swaps, "measured": measured,
         "rigid_rms_mm": float(np.sqrt(np.mean(dev ** 2))), "cameras": cams, "build_s": build_s,
         "decode_s": decode_seconds(capture),
@@ -118,6 +128,8 @@ def main() -> None:
         print(f"  3D error: median {m['median_mm']:.3f} mm, p95 {m['p95_mm']:.3f} mm over {m['measured']} points")
         print(f"  after one rigid alignment of the whole capture: median {m['aligned_median_mm']:.3f} mm, "
               f"p95 {m['aligned_p95_mm']:.3f} mm")
+        print(f"  database (canonical head frame) vs truth head frame, one rigid alignment: median "
+              f"{m['head_median_mm']:.3f} mm, p95 {m['head_p95_mm']:.3f} mm")
         print(f"  NaN where >= 2 cameras see the marker: {m['nan_of_visible']:.2%}; identity swaps: {m['swaps']}")
         print(f"  rigid markers after normalization: RMS deviation {m['rigid_rms_mm']:.3f} mm")
         for name, (centre, rot) in m["cameras"].items():
