@@ -9,6 +9,10 @@ are counted as "not reported" separately, never as zero error), identity swaps (
 closer to another marker's truth than to its own, by more than a px), and throughput (frames/s
 including decoding), with its ratio to decode-only throughput on the same video (the issue's target:
 at least 0.5).  Start positions are the truth at the first frame, so only tracking is measured.
+On a capture folder SSD production runs twice: without guide groups, and with the lip guide groups
+the build passes (:func:`pipelines.tracking.guides.lip_guide_groups` of the layout's marker names, as
+``pipelines.take_steps.track_take`` does), so the second row measures what the build runs.  The load
+average (/proc/loadavg) is printed beside the figures: the machine is shared.
 """
 
 from __future__ import annotations
@@ -24,12 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipelines.tracking import LKTracker, SSDTracker  # noqa: E402
+from pipelines.tracking.guides import lip_guide_groups  # noqa: E402
 from pipelines.video import iter_frames  # noqa: E402
 
+#: name -> (tracker factory, pass the lip guide groups when the marker names are known).
 TRACKERS = {
-    "ssd paper (eq. 1)": lambda: SSDTracker(mode="paper"),
-    "ssd production": lambda: SSDTracker(),
-    "lk (OpenCV)": lambda: LKTracker(),
+    "ssd paper (eq. 1)": (lambda: SSDTracker(mode="paper"), False),
+    "ssd production": (lambda: SSDTracker(), False),
+    "ssd prod. + guides": (lambda: SSDTracker(), True),
+    "lk (OpenCV)": (lambda: LKTracker(), False),
 }
 
 
@@ -61,15 +68,24 @@ def score(uv: np.ndarray, truth: np.ndarray, visible: np.ndarray) -> dict[str, f
             "swaps": int(swapped.sum())}
 
 
-def run(videos: list[tuple[Path, np.ndarray, np.ndarray]]) -> None:
-    """``videos``: (path, truth uv (F, K, 2), visible (F, K)) each."""
+def load_average() -> str:
+    """The 1-minute load average (2 cores are shared: read the timings with it)."""
+    return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").is_file() else "n/a"
+
+
+def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[str] | None = None) -> None:
+    """``videos``: (path, truth uv (F, K, 2), visible (F, K)) each; ``marker_names`` (K,) layout names
+    (None: no guide groups, the rows that want them are skipped)."""
+    groups = None if marker_names is None else lip_guide_groups(marker_names)
     dec = [decode_fps(p) for p, _, _ in videos]
     frames = [len(t) for _, t, _ in videos]
     print(f"{len(videos)} video(s), {sum(frames)} frames; decode only: "
           f"{sum(frames) / sum(f / d for f, d in zip(frames, dec)):.0f} frames/s")
     print(f"{'tracker':22s} {'median px':>9s} {'p95 px':>8s} {'reported':>8s} {'swaps':>6s} "
-          f"{'frames/s':>9s} {'vs decode':>9s}")
-    for name, make in TRACKERS.items():
+          f"{'frames/s':>9s} {'vs decode':>9s} {'load':>5s}")
+    for name, (make, guided) in TRACKERS.items():
+        if guided and groups is None:
+            continue
         tracker = make()
         seconds, res = 0.0, []
         for path, truth, visible in videos:
@@ -77,7 +93,7 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]]) -> None:
             best = np.inf
             for _ in range(REPEATS):
                 t0 = time.perf_counter()
-                track = tracker.track(path, start)
+                track = tracker.track(path, start, guide_groups=groups if guided else None)
                 best = min(best, time.perf_counter() - t0)
             seconds += best
             n = min(len(track.uv_px), len(truth))
@@ -88,7 +104,7 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]]) -> None:
         swaps = sum(r["swaps"] for r in res)
         fps = sum(frames) / seconds
         ratio = fps / (sum(frames) / sum(f / d for f, d in zip(frames, dec)))
-        print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {ratio:9.2f}")
+        print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {ratio:9.2f} {load_average():>5s}")
 
 
 def blob_videos(folder: Path) -> list[tuple[Path, np.ndarray, np.ndarray]]:
@@ -104,7 +120,8 @@ def blob_videos(folder: Path) -> list[tuple[Path, np.ndarray, np.ndarray]]:
     return out
 
 
-def capture_videos(capture: Path, max_units: int = 8) -> list[tuple[Path, np.ndarray, np.ndarray]]:
+def capture_videos(capture: Path, max_units: int = 8) -> tuple[list[tuple[Path, np.ndarray, np.ndarray]], list[str]]:
+    """The first ``max_units`` units' videos with their truth, and the layout's marker names."""
     import h5py
 
     truth_path = capture / "truth.h5"
@@ -113,17 +130,18 @@ def capture_videos(capture: Path, max_units: int = 8) -> list[tuple[Path, np.nda
     out = []
     with h5py.File(truth_path, "r") as h5:
         cams = [c.decode() if isinstance(c, bytes) else str(c) for c in h5.attrs["cameras"]]
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in h5["layout/names"][()]]
         for unit in sorted(h5["units"])[:max_units]:
             uv = h5[f"units/{unit}/uv_px"][()]
             vis = h5[f"units/{unit}/visible"][()]
             for c, cam in enumerate(cams):
                 out.append((capture / "units" / unit / f"{cam}.mp4", uv[c], vis[c]))
-    return out
+    return out, names
 
 
 def main() -> None:
     if len(sys.argv) > 1:
-        run(capture_videos(Path(sys.argv[1])))
+        run(*capture_videos(Path(sys.argv[1])))
         return
     with tempfile.TemporaryDirectory() as tmp:
         videos = blob_videos(Path(tmp))

@@ -79,11 +79,11 @@ def guided_motion(disp_px: np.ndarray, order: np.ndarray, allowed: np.ndarray,
     """Mean motion of each marker's ``n_guides`` nearest seen guides this frame.
 
     ``disp_px (K, 2)`` this frame's displacement of every marker, px (NaN = not seen in both
-    frames); ``order``, ``allowed`` from :func:`guide_order`.  Returns ``motion (K, 2)`` px (0 where
-    no guide is seen) and ``counts (K,)`` the guides used."""
-    k = len(disp_px)
-    if k < 2:
-        return np.zeros((k, 2)), np.zeros(k, int)
+    frames); ``order``, ``allowed`` from :func:`guide_order`, or R of their rows (the markers whose
+    motion is wanted).  Returns ``motion (R, 2)`` px (0 where no guide is seen) and ``counts (R,)`` the
+    guides used (R = K for whole tables)."""
+    if len(disp_px) < 2:
+        return np.zeros((len(order), 2)), np.zeros(len(order), int)
     nb = disp_px[order]  # (K, K-1, 2)
     valid = allowed & np.isfinite(nb).all(axis=-1)
     use = valid & (np.cumsum(valid, axis=1) <= n_guides)

@@ -7,6 +7,8 @@ position; stacks of patches are (N, P, P) float32.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import cv2
 import numpy as np
 from scipy.ndimage import minimum_filter
@@ -36,14 +38,6 @@ class FrameView:
             crop = cv2.copyMakeBorder(crop, *pad, cv2.BORDER_REPLICATE)
         self.img = crop
         self.x0, self.y0 = lo[0], lo[1]
-        self._energy: tuple[np.ndarray, np.ndarray] | None = None
-
-    def weighted_energy(self, weights: np.ndarray) -> np.ndarray:
-        """``sum w I^2`` over the (P, P) window centred on every pixel of the view (cached per frame)."""
-        if self._energy is None or self._energy[0] is not weights:
-            sq = self.img * self.img
-            self._energy = (weights, cv2.filter2D(sq, -1, weights, borderType=cv2.BORDER_REPLICATE))
-        return self._energy[1]
 
     def inside(self, uv_px: np.ndarray, radius: float) -> np.ndarray:
         """(N,) bool: the square window of ``radius`` px around each position lies in the frame."""
@@ -57,8 +51,8 @@ class FrameView:
         d = _offsets(half)
         mx = np.empty((n, p, p), np.float32)
         my = np.empty((n, p, p), np.float32)
-        mx[:] = (uv_px[:, 0] - self.x0).astype(np.float32)[:, None, None] + d[None, None, :]
-        my[:] = (uv_px[:, 1] - self.y0).astype(np.float32)[:, None, None] + d[None, :, None]
+        mx[:] = ((uv_px[:, 0] - self.x0).astype(np.float32)[:, None] + d)[:, None, :]
+        my[:] = ((uv_px[:, 1] - self.y0).astype(np.float32)[:, None] + d)[:, :, None]
         out = cv2.remap(self.img, mx.reshape(n * p, p), my.reshape(n * p, p), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE)
         return out.reshape(n, p, p)
@@ -73,9 +67,28 @@ _OFFSETS: dict[int, np.ndarray] = {}
 
 
 def _offsets(half: int) -> np.ndarray:
+    """(P,) float32 pixel offsets ``-half .. half`` (cached)."""
     if half not in _OFFSETS:
         _OFFSETS[half] = np.arange(-half, half + 1, dtype=np.float32)
     return _OFFSETS[half]
+
+
+_DISCS: dict[tuple[int, float], tuple[np.ndarray, ...]] = {}
+
+
+def _appearance_masks(half: int, diameter_px: float) -> tuple[np.ndarray, ...]:
+    """Flat pixel indices of :func:`marker_appearance`'s centre disc, near ring and outer ring in a
+    (P, P) patch (cached per size)."""
+    key = (half, float(diameter_px))
+    if key not in _DISCS:
+        r = diameter_px / 2
+        r_out = 0.75 * diameter_px + 1.0
+        d = np.arange(-half, half + 1)
+        dist = np.hypot(d[None, :], d[:, None]).ravel()
+        _DISCS[key] = (np.flatnonzero(dist <= max(0.45 * r, 0.75)),
+                       np.flatnonzero((dist >= r + 1.0) & (dist <= r + 3.0)),
+                       np.flatnonzero(np.abs(dist - r_out) <= 0.5))
+    return _DISCS[key]
 
 
 def gaussian_weights(half: int, sigma_px: float) -> np.ndarray:
@@ -105,12 +118,10 @@ def ssd_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, s
         return out
     wt = (weights[None] * templates).astype(np.float32)
     const = (wt * templates).sum(axis=(1, 2))
-    energy = view.weighted_energy(weights)  # sum of w I^2 around every pixel, once per frame
-    sh = search_half
-    for i in range(len(out)):
-        y0, y1, x0, x1 = cy[i] - r, cy[i] + r + 1, cx[i] - r, cx[i] + r + 1
-        out[i] = energy[cy[i] - sh:cy[i] + sh + 1, cx[i] - sh:cx[i] + sh + 1]
-        out[i] -= 2.0 * cv2.matchTemplate(img[y0:y1, x0:x1], wt[i], cv2.TM_CCORR)
+    for i in range(len(out)):  # sum w I^2 - 2 sum (w T) I over the search block (+ sum w T^2 below)
+        win = img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1]
+        out[i] = cv2.matchTemplate(win * win, weights, cv2.TM_CCORR)
+        out[i] -= 2.0 * cv2.matchTemplate(win, wt[i], cv2.TM_CCORR)
     out += const[:, None, None]
     return out
 
@@ -158,9 +169,33 @@ def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None
     return np.stack([du - half, dv - half], axis=1), best, at_edge
 
 
-def template_model(templates: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Precomputations for :func:`refine_translation` (inverse compositional Gauss-Newton):
-    zero-mean templates (N, P, P), their gradients (N, 2, P, P), and inverse Hessians (N, 2, 2)."""
+@dataclass
+class TemplateModel:
+    """Precomputations of :func:`refine_translation` for N templates of P x P pixels: zero-mean
+    templates ``t0 (N, P, P)``, their gradients ``grad (N, 2, P, P)``, inverse Hessians
+    ``hinv (N, 2, 2)``, the gradients times the normalized weights ``grad_w (N, 2, P*P)`` and the
+    templates' weighted standard deviations ``std (N,)``."""
+
+    t0: np.ndarray
+    grad: np.ndarray
+    hinv: np.ndarray
+    grad_w: np.ndarray
+    std: np.ndarray
+
+    def take(self, index: np.ndarray) -> TemplateModel:
+        """The models of templates ``index`` (an index array or a boolean mask)."""
+        return TemplateModel(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    def put(self, index: np.ndarray, other: TemplateModel) -> None:
+        """Replace the models of templates ``index`` by ``other``'s (in place)."""
+        for f in fields(self):
+            getattr(self, f.name)[index] = getattr(other, f.name)
+
+
+def template_model(templates: np.ndarray, weights: np.ndarray) -> TemplateModel:
+    """Precomputations for :func:`refine_translation` (inverse compositional Gauss-Newton) of
+    ``templates (N, P, P)`` under ``weights (P, P)``; see :class:`TemplateModel`."""
+    n, p, _ = templates.shape
     w = weights / weights.sum()
     t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
     gy, gx = np.gradient(t, axis=(1, 2))
@@ -169,46 +204,71 @@ def template_model(templates: np.ndarray, weights: np.ndarray) -> tuple[np.ndarr
     det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
     det = np.where(np.abs(det) > 1e-12, det, np.inf)
     hinv = np.stack([np.stack([h[:, 1, 1], -h[:, 0, 1]], -1), np.stack([-h[:, 0, 1], h[:, 0, 0]], -1)], 1)
-    return t, g, hinv / det[:, None, None]
+    grad_w = (g * w).reshape(n, 2, p * p).astype(np.float32)
+    std = np.sqrt((t**2 * w).sum(axis=(1, 2)))
+    return TemplateModel(t, g, hinv / det[:, None, None], grad_w, std)
 
 
 def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """(N,) weighted RMS difference after gain and offset normalization, in units of the template's
     weighted standard deviation: ``sqrt(2 (1 - NCC))``; 0 = identical, ~1.4 = unrelated, 2 = inverted."""
-    w = weights / weights.sum()
-    p = patches - (patches * w).sum(axis=(1, 2), keepdims=True)
-    sp = np.sqrt((p * p * w).sum(axis=(1, 2)))
-    st = np.sqrt((zero_mean_templates**2 * w).sum(axis=(1, 2)))
-    ncc = (p * zero_mean_templates * w).sum(axis=(1, 2)) / np.maximum(sp * st, 1e-9)
+    n, p, _ = patches.shape
+    w = (weights / weights.sum()).reshape(p * p)
+    x = patches.reshape(n, p * p)
+    t = zero_mean_templates.reshape(n, p * p)
+    x = x - (x @ w)[:, None]
+    sp = np.sqrt((x * x) @ w)
+    st = np.sqrt((t * t) @ w)
+    ncc = ((x * t) @ w) / np.maximum(sp * st, 1e-9)
     return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
 
 
-def refine_translation(view: FrameView, uv_px: np.ndarray, model: tuple[np.ndarray, np.ndarray, np.ndarray],
-                       weights: np.ndarray, iterations: int = 4, max_shift_px: float = 2.0,
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel, weights: np.ndarray,
+                       iterations: int = 4, max_shift_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel alignment of each template to the frame (inverse compositional Gauss-Newton, translation,
     with gain and offset normalization), starting at ``uv_px (N, 2)``.  Returns the refined positions
-    (N, 2) and the :func:`normalized_residual` (N,).  A marker whose refinement wanders more than
-    ``max_shift_px`` from the start keeps its start position."""
-    t0, grad, hinv = model
-    half = t0.shape[1] // 2
-    w = weights / weights.sum()
-    st = np.sqrt((t0**2 * w).sum(axis=(1, 2)))[:, None, None]
+    (N, 2) and the :func:`normalized_residual` (N,).  Each marker stops once its step is below
+    ``REFINE_TOL_PX`` (its residual is that of the last patch sampled, a hundredth of a pixel away), or
+    after ``iterations``.  A marker whose refinement wanders more than ``max_shift_px`` from the start
+    keeps its start position."""
+    n, p, _ = model.t0.shape
+    half = p // 2
+    w = (weights / weights.sum()).reshape(p * p).astype(np.float32)
     pos = uv_px.astype(np.float64).copy()
-    for _ in range(iterations):
-        patch = view.sample(pos, half)
-        p = patch - (patch * w).sum(axis=(1, 2), keepdims=True)
-        sp = np.sqrt((p * p * w).sum(axis=(1, 2)))[:, None, None]
-        err = p * (st / np.maximum(sp, 1e-6)) - t0
-        b = np.einsum("nipq,npq,pq->ni", grad, err, w)
-        step = np.einsum("nij,nj->ni", hinv, b)
-        pos -= step
-        if np.all(np.abs(step) < REFINE_TOL_PX):
+    res = np.empty(n)
+    live = np.arange(n)  # markers still moving; a converged one keeps its last patch's residual
+    grad, hinv, t0, st = model.grad_w, model.hinv, model.t0.reshape(n, p * p), model.std
+    for it in range(iterations + 1):
+        x = view.sample(pos[live], half).reshape(len(live), p * p)
+        x -= (x @ w)[:, None]
+        sp = np.sqrt((x * x) @ w)
+        if it == iterations:  # out of iterations: the residual where the markers ended
+            res[live] = _ncc_residual(x, sp, t0, st, w)
             break
-    moved = np.linalg.norm(pos - uv_px, axis=1)
+        err = x * (st / np.maximum(sp, 1e-6))[:, None] - t0
+        step = np.matmul(hinv, np.matmul(grad, err[:, :, None]))[:, :, 0]
+        pos[live] -= step
+        still = (np.abs(step) >= REFINE_TOL_PX).any(axis=1)
+        if still.all():
+            continue
+        done = ~still  # a step below the tolerance: the patch before it gives the residual
+        res[live[done]] = _ncc_residual(x[done], sp[done], t0[done], st[done], w)
+        live, grad, hinv, t0, st = live[still], grad[still], hinv[still], t0[still], st[still]
+        if len(live) == 0:
+            break
+    moved = np.hypot(*(pos - uv_px).T)
     bad = ~(moved <= max_shift_px)
-    pos[bad] = uv_px[bad]
-    return pos, normalized_residual(view.sample(pos, half), t0, weights)
+    if bad.any():  # back to the start: the residual there
+        pos[bad] = uv_px[bad]
+        res[bad] = normalized_residual(view.sample(pos[bad], half), model.t0[bad], weights)
+    return pos, res
+
+
+def _ncc_residual(x: np.ndarray, sp: np.ndarray, t0: np.ndarray, st: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`normalized_residual` of zero-mean flat patches ``x (N, P*P)`` with weighted standard
+    deviations ``sp (N,)`` against flat zero-mean templates ``t0 (N, P*P)`` of deviations ``st (N,)``."""
+    ncc = ((x * t0) @ w) / np.maximum(sp * st, 1e-9)
+    return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
 
 
 def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -220,15 +280,12 @@ def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) ->
       the centre, relative to that ring's bright end (90th percentile): a marker on skin is an island
       (~0), on the lip line ~0.2, on the edge of the open mouth or a shadow ~0.5."""
     r = diameter_px / 2
-    r_out = 0.75 * diameter_px + 1.0
-    half = int(np.ceil(max(r + 3, r_out + 1)))
-    patch = view.sample(uv_px, half)
-    d = np.arange(-half, half + 1)
-    dist = np.hypot(d[None, :], d[:, None])
-    centre = patch[:, dist <= max(0.45 * r, 0.75)].mean(axis=1)
-    near_ring = patch[:, (dist >= r + 1.0) & (dist <= r + 3.0)]
-    darkness = np.median(near_ring, axis=1) - centre
-    ring = patch[:, np.abs(dist - r_out) <= 0.5]
+    half = int(np.ceil(max(r + 3, 0.75 * diameter_px + 2.0)))
+    centre_i, near_i, ring_i = _appearance_masks(half, diameter_px)
+    patch = view.sample(uv_px, half).reshape(len(uv_px), -1)
+    centre = patch[:, centre_i].mean(axis=1)
+    darkness = np.median(patch[:, near_i], axis=1) - centre
+    ring = patch[:, ring_i]
     kth = int(0.9 * (ring.shape[1] - 1))
     bright = np.partition(ring, kth, axis=1)[:, kth]
     depth = np.maximum(bright - centre, 1e-6)

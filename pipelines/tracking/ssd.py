@@ -8,7 +8,8 @@ template, no other checks).  ``mode="production"`` (default) adds, each behind i
 - ``predict``: the search block is centred on a prediction: pyramidal Lucas-Kanade flow with a window
   much larger than a marker (it sees the lip contour), constant velocity where that fails; a motion
   prior favours the nearer of two similar blobs; with drift control, a marker whose anchor template
-  aligns right at the prediction (small shift, low residual) skips the block search;
+  aligns right at the constant-velocity guess (small shift, low residual) skips the flow and the
+  block search, and one that aligns at the flow's prediction skips the block search;
 - ``subpixel``: sub-pixel positions and templates, a Gaussian weight on the marker in the SSD, a
   parabola through the SSD minimum, then Gauss-Newton alignment of a template (translation, gain and
   offset);
@@ -28,8 +29,8 @@ template, no other checks).  ``mode="production"`` (default) adds, each behind i
   disc once the lips part) is found again as a detected blob near its prediction, clearly its own
   (:mod:`pipelines.tracking.redetect`), and that blob's look becomes its new anchor.
 
-Confidence per marker per frame, in [0, 1] (:func:`pipelines.tracking.ssd_run.match_confidence`; the
-thresholds live in :mod:`pipelines.tracking.ssd_run`):
+Confidence per marker per frame, in [0, 1] (:func:`pipelines.tracking.ssd_params.match_confidence`; the
+thresholds live in :mod:`pipelines.tracking.ssd_params`):
 ``(1 - (residual / MAX_RESIDUAL)^2) * contrast term``, where the residual is the normalized template
 residual (``sqrt(2 (1 - NCC))``) and the contrast term rises from 0 at ``MIN_CONTRAST_RATIO`` to 1 at
 ``FULL_CONTRAST_RATIO`` of the seed's darkness; times ``FALLBACK_CONFIDENCE`` when drift control could
@@ -48,7 +49,8 @@ from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines.tracking.base import Track2D, check_request, stream_frames
 from pipelines.tracking.guides import check_guide_groups
-from pipelines.tracking.ssd_run import PROGRESS_EVERY, Run, check_complete, match_confidence
+from pipelines.tracking.ssd_params import PROGRESS_EVERY, match_confidence
+from pipelines.tracking.ssd_run import Run, check_complete
 
 #: eq. 1, m: mask width, px (the paper gives no value; ours: a ~6 px marker and a ring of skin).
 DEFAULT_MASK_PX = 11

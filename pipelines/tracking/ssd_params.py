@@ -1,0 +1,77 @@
+"""Thresholds of the production SSD tracker (:mod:`pipelines.tracking.ssd`) and the confidence of a
+match.  None of these is from the paper (eq. 1 gives no values): they are ours, tuned on the synthetic
+blob videos and the sample capture (docs/tracking.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: A match is rejected (LOST) above this normalized residual to the anchor (NCC below 0.82).
+MAX_RESIDUAL = 0.6
+#: A match whose darkness is below this fraction of the seed's is OCCLUDED.
+MIN_CONTRAST_RATIO = 0.45
+#: A match at least this fraction of the seed's darkness gets the full contrast term of the confidence.
+FULL_CONTRAST_RATIO = 0.8
+#: Re-acquisition is stricter: residual at most this, darkness at least this fraction of the seed's.
+REACQUIRE_MAX_RESIDUAL = 0.45
+REACQUIRE_MIN_CONTRAST_RATIO = 0.6
+#: Motion prior on the SSD (normalized) when choosing a match: + (offset / scale)^2, with scale
+#: ``TRACK_PRIOR_FRACTION * b/2`` when tracking and ``REACQUIRE_PRIOR_PX`` when re-acquiring.
+TRACK_PRIOR_FRACTION = 1.0
+REACQUIRE_PRIOR_PX = 4.0
+#: Marker-likeness: a match whose surrounding ring is darker than this fraction (see
+#: ``patches.marker_appearance``) is LOST (it slid onto an edge); re-acquisition needs at most the
+#: second, and must be nearer its own prediction than REACQUIRE_OWNERSHIP times any other lost one's.
+MAX_RING_FRACTION = 0.5
+REACQUIRE_MAX_RING_FRACTION = 0.35
+REACQUIRE_OWNERSHIP = 0.9
+#: Confidence of a marker found again as a detection (no template confirms it; ours).
+REDETECT_CONFIDENCE = 0.5
+#: Re-acquisition is tried every frame for the first REACQUIRE_EVERY_FRAME_FOR frames a marker is
+#: unseen, then every REACQUIRE_EVERY frames (a long-hidden marker costs little).
+REACQUIRE_EVERY_FRAME_FOR = 4
+REACQUIRE_EVERY = 3
+#: Fast path: a marker whose anchor template aligns at the prediction within QUICK_MAX_SHIFT_PX and
+#: with a residual of at most QUICK_MAX_RESIDUAL skips the block search (most markers, most frames).
+QUICK_MAX_SHIFT_PX = 2.0
+QUICK_MAX_RESIDUAL = 0.3
+#: Drift control keeps the anchor alignment when it lands within this of the previous-template one (px).
+DRIFT_AGREE_PX = 0.75
+#: Confidence factor for a match that drift control could not confirm.
+FALLBACK_CONFIDENCE = 0.7
+#: Re-centring on the darkness centroid only for markers with no other track within
+#: ``RECENTRE_CLEARANCE * diameter + RECENTRE_RING_PX`` (the centroid's background ring would see it),
+#: and only when the centroid lies within ``RECENTRE_MAX_SHIFT_PX`` of the template match.
+RECENTRE_CLEARANCE = 1.0
+RECENTRE_RING_PX = 3.0
+RECENTRE_MAX_SHIFT_PX = 1.0
+#: Prediction of a seen marker: pyramidal Lucas-Kanade flow of a FLOW_WIN_PX window (FLOW_LEVELS levels),
+#: started at the constant-velocity guess.
+FLOW_WIN_PX = 31
+FLOW_LEVELS = 2
+#: A flow prediction farther than this many half search blocks from the constant-velocity guess is wild.
+FLOW_MAX_CORRECTION = 3.0
+#: Constant-velocity prediction: next = now + this * (now - before).
+VELOCITY_DAMPING = 0.8
+#: Gaussian weight sigma on the marker, as a fraction of its diameter (at least MIN_WEIGHT_SIGMA_PX).
+WEIGHT_SIGMA_FRACTION = 0.6
+MIN_WEIGHT_SIGMA_PX = 2.0
+#: An unseen marker's prediction follows its guides (``pipelines.tracking.guides``) when at least this
+#: many are seen, else its own damped velocity.
+MIN_GUIDES = 2
+#: A followed marker whose frame displacement differs from its guides' mean by more than this many
+#: diameters jumped onto another blob (ours: neighbouring discs are 1.4-1.7 diameters apart; the
+#: inner lip outruns the middle lip by up to ~0.5 diameter per frame when the mouth opens).
+MAX_GUIDE_DEVIATION = 1.0
+#: Frames between progress reports.
+PROGRESS_EVERY = 10
+
+
+def match_confidence(residual: np.ndarray, contrast_ratio: np.ndarray) -> np.ndarray:
+    """Confidence in [0, 1] of a match from its normalized residual and its darkness relative to the
+    seed's: ``(1 - (residual / MAX_RESIDUAL)^2)`` times a ramp from 0 at ``MIN_CONTRAST_RATIO`` to 1 at
+    ``FULL_CONTRAST_RATIO``."""
+    r_term = np.clip(1.0 - (np.asarray(residual) / MAX_RESIDUAL) ** 2, 0.0, 1.0)
+    c_term = (np.asarray(contrast_ratio) - MIN_CONTRAST_RATIO) / (FULL_CONTRAST_RATIO - MIN_CONTRAST_RATIO)
+    return r_term * np.clip(c_term, 0.0, 1.0)

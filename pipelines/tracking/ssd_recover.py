@@ -1,0 +1,117 @@
+"""Finding unseen markers again (one SSD tracking step, after following the seen ones): re-acquisition
+with the anchor template near the prediction, re-detection of markers no template matches any more
+(:mod:`pipelines.tracking.redetect`), and the optional re-centring of isolated markers on their
+darkness centroid.  Each function updates the step's ``new_uv (K, 2)``, ``status (K,)`` and
+``conf (K,)`` in place.  Thresholds: :mod:`pipelines.tracking.ssd_params`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipelines.tracking import patches as pt
+from pipelines.tracking.base import TrackStatus
+from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
+from pipelines.tracking.ssd_params import (
+    MAX_RING_FRACTION,
+    MIN_CONTRAST_RATIO,
+    REACQUIRE_EVERY,
+    REACQUIRE_EVERY_FRAME_FOR,
+    REACQUIRE_MAX_RESIDUAL,
+    REACQUIRE_MAX_RING_FRACTION,
+    REACQUIRE_MIN_CONTRAST_RATIO,
+    REACQUIRE_OWNERSHIP,
+    REACQUIRE_PRIOR_PX,
+    RECENTRE_CLEARANCE,
+    RECENTRE_MAX_SHIFT_PX,
+    RECENTRE_RING_PX,
+    REDETECT_CONFIDENCE,
+    match_confidence,
+)
+
+
+def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, status: np.ndarray,
+              conf: np.ndarray) -> None:
+    """Search for every unseen marker near its prediction ``guess (K, 2)`` with its anchor template;
+    accept a strict match that no other track holds (status REACQUIRED).  Tried every frame for the
+    first ``REACQUIRE_EVERY_FRAME_FOR`` frames a marker is unseen, then every ``REACQUIRE_EVERY``."""
+    seen = np.isfinite(new_uv).all(axis=1)
+    unseen = run.has_seed & ~seen
+    run.unseen_for = np.where(unseen, run.unseen_for + 1, 0)
+    if not unseen.any():
+        return
+    due = (run.unseen_for <= REACQUIRE_EVERY_FRAME_FOR) | (run.unseen_for % REACQUIRE_EVERY == 0)
+    centre = np.rint(guess)
+    cand = np.flatnonzero(unseen & due & view.inside(centre, run.half + run.search_half))
+    if len(cand) == 0:
+        return
+    surface = pt.ssd_search(view, centre[cand], run.anchor_raw[cand], run.search_half, run.weights)
+    prior = pt.motion_prior(surface, run.anchor_raw[cand], run.fit_weights, REACQUIRE_PRIOR_PX)
+    offset, _, _ = pt.surface_minimum(surface, True, prior)
+    coarse = centre[cand] + offset
+    ratio, ring = pt.marker_appearance(view, coarse, run.diameter)  # cheap screen before refining
+    keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= MAX_RING_FRACTION)
+    cand, coarse = cand[keep], coarse[keep]
+    if len(cand) == 0:
+        return
+    found, res = pt.refine_translation(view, coarse, run.anchor.take(cand), run.fit_weights)
+    ok = view.inside(found, run.half)
+    ratio, ring = pt.marker_appearance(view, np.where(ok[:, None], found, 0.0), run.diameter)
+    ratio = ratio / run.seed_contrast[cand]
+    ok &= (res <= REACQUIRE_MAX_RESIDUAL) & (ratio >= REACQUIRE_MIN_CONTRAST_RATIO)
+    ok &= ring <= REACQUIRE_MAX_RING_FRACTION  # a marker-like island, not an edge
+    if not ok.any():
+        return
+    lost_guess = np.where(unseen[:, None], guess, np.nan)  # where the lost markers are expected
+    for j in np.flatnonzero(ok)[np.argsort(res[ok])]:
+        others = new_uv[seen]
+        if len(others) and np.min(np.hypot(*(others - found[j]).T)) < run.diameter:
+            continue
+        k = cand[j]
+        rivals = np.delete(lost_guess, k, axis=0)  # other lost markers
+        d_rival = np.nanmin(np.hypot(*(rivals - found[j]).T), initial=np.inf)
+        if not np.hypot(*(found[j] - guess[k])) < REACQUIRE_OWNERSHIP * d_rival:
+            continue  # nearer to where another lost marker is expected: not clearly this one
+        new_uv[k], status[k], conf[k] = found[j], TrackStatus.REACQUIRED, match_confidence(res[j], ratio[j])
+        seen[k] = True
+
+
+def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray,
+                  status: np.ndarray, conf: np.ndarray) -> None:
+    """Lost markers no template matches any more, found again as detections near their prediction
+    (:func:`pipelines.tracking.redetect.redetect`); the blob's look becomes the marker's new anchor."""
+    seen = np.isfinite(new_uv).all(axis=1)
+    lost = run.has_seed & ~seen
+    if not lost.any():
+        return
+    lost = np.flatnonzero(lost & view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), run.half + run.search_half))
+    if len(lost) == 0:
+        return
+    margin = LIP_BOX_MARGIN_PX if run.on_a_lip.any() else BOX_MARGIN_PX  # see redetect.py
+    found = redetect(gray, guess[lost], new_uv[seen], run.diameter, margin)
+    hit = np.isfinite(found).all(axis=1)
+    if not hit.any():
+        return
+    k, uv = lost[hit], found[hit]
+    new_uv[k], status[k], conf[k] = uv, TrackStatus.REACQUIRED, REDETECT_CONFIDENCE
+    run.anchor_raw[k] = view.sample(uv, run.half)
+    run.anchor.put(k, pt.template_model(run.anchor_raw[k], run.fit_weights))
+    run.seed_contrast[k] = np.maximum(pt.marker_appearance(view, uv, run.diameter)[0], 1e-3)
+
+
+def recentre(run, view: pt.FrameView, new_uv: np.ndarray, seen: np.ndarray) -> None:
+    """Move isolated markers (no other track within ``RECENTRE_CLEARANCE``) onto their darkness
+    centroid; a centroid more than ``RECENTRE_MAX_SHIFT_PX`` away is not trusted."""
+    idx = np.flatnonzero(seen)
+    if len(idx) == 0:
+        return
+    pts = new_uv[idx]
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    iso = idx[d.min(axis=1) > RECENTRE_CLEARANCE * run.diameter + RECENTRE_RING_PX]
+    iso = iso[view.inside(new_uv[iso], run.diameter / 2 + RECENTRE_RING_PX + 1)]
+    if len(iso) == 0:
+        return
+    cen = pt.darkness_centroid(view, new_uv[iso], run.diameter)
+    near = np.hypot(*(cen - new_uv[iso]).T) <= RECENTRE_MAX_SHIFT_PX
+    new_uv[iso[near]] = cen[near]
