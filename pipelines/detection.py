@@ -105,9 +105,9 @@ def _disc(diameter_px: float) -> np.ndarray:
 
 def darkness_image(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
     """(H, W) float32 black top-hat: how much darker than its closed background each pixel is."""
-    g = gray.astype(np.float32)
-    background = cv2.morphologyEx(g, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
-    return background - g
+    # grey closing commutes with the exact uint8 -> float32 conversion; on uint8 it is ~2.5x faster
+    background = cv2.morphologyEx(gray, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
+    return background.astype(np.float32) - gray.astype(np.float32)
 
 
 def _check(gray: np.ndarray, min_d: float, max_d: float, roi) -> tuple[int, int, int, int]:
@@ -173,11 +173,11 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
 def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:
     """Indices of the detections to keep, best first: a later one whose centre lies within
     ``SAME_BLOB_FRACTION`` of a diameter of a kept one is the same blob (two maxima on one marker)."""
-    keep: list[int] = []
+    close = np.linalg.norm(uv[:, None] - uv[None], axis=-1) < SAME_BLOB_FRACTION * diameter[:, None]  # (i, j)
+    kept = np.zeros(len(uv), bool)
     for i in range(len(uv)):
-        if not keep or np.min(np.linalg.norm(uv[keep] - uv[i], axis=1)) >= SAME_BLOB_FRACTION * diameter[i]:
-            keep.append(i)
-    return np.array(keep, int)
+        kept[i] = not (close[i] & kept).any()
+    return np.flatnonzero(kept)
 
 
 def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, np.ndarray]:
@@ -214,7 +214,7 @@ def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, 
     near = dist[None] <= (diameter / 2 + 1.5)[:, None, None]  # the blob's reach for the centroid
     # the weights start above whatever darkness reaches the ring (a lip line the disc touches), so
     # the line does not pull the centre: an island's ring is bright and keeps CENTROID_LEVEL
-    ring_dark = np.nanpercentile(np.where(ring, patch, np.nan), RING_PERCENTILE, axis=(1, 2))
+    ring_dark = _masked_percentile(patch, ring, RING_PERCENTILE)
     start = np.clip(np.maximum(CENTROID_LEVEL, ring_dark / np.maximum(peak, 1e-9) + LINE_MARGIN),
                     CENTROID_LEVEL, MAX_CENTROID_LEVEL)
     wgt = np.clip(patch - (start * peak)[:, None, None], 0, None) * near * _dilate3(blob)
@@ -224,14 +224,29 @@ def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, 
 
 
 def _dilate3(mask: np.ndarray) -> np.ndarray:
-    """3 x 3 binary dilation of each (P, P) plane of ``mask (N, P, P)``."""
-    p = np.pad(mask, ((0, 0), (1, 1), (1, 1)))
-    h, w = mask.shape[1:]
-    out = np.zeros_like(mask)
-    for i in range(3):
-        for j in range(3):
-            out |= p[:, i:i + h, j:j + w]
+    """3 x 3 binary dilation of each (P, P) plane of ``mask (N, P, P)`` (separable: rows, then columns)."""
+    rows = mask.copy()
+    rows[:, :, 1:] |= mask[:, :, :-1]
+    rows[:, :, :-1] |= mask[:, :, 1:]
+    out = rows.copy()
+    out[:, 1:] |= rows[:, :-1]
+    out[:, :-1] |= rows[:, 1:]
     return out
+
+
+def _masked_percentile(patch: np.ndarray, mask: np.ndarray, q: float) -> np.ndarray:
+    """``np.nanpercentile(np.where(mask, patch, nan), q, axis=(1, 2))`` without its per-row loop:
+    (N,) the ``q``-th percentile (linear interpolation) of each plane's pixels under ``mask (N, P, P)``."""
+    n = len(patch)
+    vals = np.sort(np.where(mask, patch, np.inf).reshape(n, -1), axis=1)
+    count = mask.reshape(n, -1).sum(axis=1)
+    at = np.maximum(count - 1, 0) * (q / 100.0)
+    lo = np.floor(at).astype(int)
+    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
+    rows = np.arange(n)
+    a, b, t = vals[rows, lo], vals[rows, hi], at - lo
+    out = np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)
+    return np.where(count > 0, out, np.nan)
 
 
 def _strong_class(contrast: np.ndarray) -> np.ndarray:
