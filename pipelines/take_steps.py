@@ -5,7 +5,8 @@ in the working folder (:mod:`pipelines.workspace`):
    view and name them from the layout (pass 1, ``labels_pass1.json``, with the detections);
 2. :func:`relabel_take`: name them again from the speaker's measured neutral template, once the
    build has measured it from every unit's pass 1 (pass 2, ``labels.json``: what tracking reads);
-3. :func:`track_take`: follow them through every view (``tracks.npz``);
+3. :func:`track_take`: follow them through every view (``tracks.npz``); a marker pass 2 expects in a
+   view but could not name there starts unseen at its expected place and is found once it shows;
 4. :func:`triangulate_take`: replay the operator's edits over the tracks, then
    triangulate to world 3D (``points.npz``).
 
@@ -128,6 +129,7 @@ def _labels_payload(names: list[str], layout: Layout, labels) -> dict:
         "xyz_mm": _nan_to_none(labels.xyz_mm),
         "confidence": _nan_to_none(labels.confidence),
         "flagged": [list(f) for f in labels.flagged],
+        "expected_uv_px": None if labels.expected_uv_px is None else _nan_to_none(labels.expected_uv_px),
     }
 
 
@@ -146,6 +148,8 @@ def load_labels(ws: Workspace, take: Take, first_pass: bool = False) -> dict:
 def _as_arrays(data: dict) -> dict:
     for key in ("uv_px", "xyz_mm", "confidence"):
         data[key] = np.array(data[key], dtype=float)
+    if data.get("expected_uv_px") is not None:
+        data["expected_uv_px"] = np.array(data["expected_uv_px"], dtype=float)
     return data
 
 
@@ -155,7 +159,7 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    fp = fingerprint([], {"step": "track", "guides": "same-lip", **tracker.as_dict()}, [label_fp])
+    fp = fingerprint([], {"step": "track", "guides": "same-lip", "expected": True, **tracker.as_dict()}, [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
@@ -165,7 +169,9 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
         def report(stage, done, total, i=i, cam=cam):
             progress(f"tracking {take.name} ({cam})", i * max(total, 1) + done, len(names) * max(total, 1))
 
-        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report, guide_groups=groups)
+        expected = None if labels.get("expected_uv_px") is None else labels["expected_uv_px"][i]
+        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report, guide_groups=groups,
+                            expected_uv_px=expected)
         uv.append(result.uv_px)
         conf.append(result.confidence)
         status.append(result.status)

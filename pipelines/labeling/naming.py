@@ -61,12 +61,16 @@ class Labels:
     - ``xyz_mm (K, 3)``: world (front camera frame) position, NaN unless seen in two views or more.
     - ``confidence (K,)`` in [0, 1].
     - ``flagged``: ``(marker name, reason)`` for every marker the operator should check.
+    - ``expected_uv_px (C, K, 2)`` or None: where the speaker's template (pass 2) expects a marker in a
+      view that faces it but where it was not named (NaN elsewhere): not a measurement, a place for the
+      tracker to look for it once it shows (:meth:`pipelines.tracking.SSDTracker.track`).
     """
 
     uv_px: np.ndarray
     xyz_mm: np.ndarray
     confidence: np.ndarray
     flagged: list[tuple[str, str]] = field(default_factory=list)
+    expected_uv_px: np.ndarray | None = None
 
 
 def label_markers(detections: dict[str, Detections], cameras: CameraSet, layout: Layout,

@@ -208,7 +208,10 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
             break
         pose = new
     uv[~used & np.isfinite(xyz).all(axis=1)[None]] = np.nan  # a view that disagrees with the others
-    return _score(uv, xyz, used, tri.per_view_err_px[:, 0], pred, cameras, gates, first, layout, progress)
+    labels = _score(uv, xyz, used, tri.per_view_err_px[:, 0], pred, cameras, gates, first, layout, progress)
+    expected = np.stack([np.where(_faces(cam, pred, normal)[:, None], cam.project(pred), np.nan) for cam in cameras])
+    labels.expected_uv_px = np.where(np.isfinite(labels.uv_px), np.nan, expected)
+    return labels
 
 
 def _faces(cam, xyz: np.ndarray, normal: np.ndarray) -> np.ndarray:

@@ -84,11 +84,13 @@ class Tracker(Protocol):
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None) -> Track2D:
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
         """Track from ``start_uv_px (K, 2)`` (NaN = no start for that marker) at ``start_frame`` in
         ``direction`` (+1 forward, -1 backward) until ``stop_frame`` (exclusive, None = video end).
         ``guide_groups (K,) int``: which markers may carry an unseen one's prediction
-        (:mod:`pipelines.tracking.guides`; None = any)."""
+        (:mod:`pipelines.tracking.guides`; None = any).  ``expected_uv_px (K, 2)``: where a marker
+        without a start is expected on the start frame (NaN = nowhere); a tracker may look for it there
+        as it moves and report it once found (None = none)."""
         ...
 
 

@@ -59,9 +59,9 @@ class LKTracker:
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None) -> Track2D:
-        """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` is
-        accepted and unused: LK does not predict unseen markers)."""
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
+        """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` and
+        ``expected_uv_px`` are accepted and unused: LK does not predict unseen markers)."""
         uv, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         out = Track2D.empty(len(frames), len(uv), frames.first_frame, self.settings)
         seeded = np.isfinite(uv).all(axis=1)

@@ -64,6 +64,17 @@ _PRESETS = {
 }
 
 
+def check_expected(expected_uv_px: np.ndarray | None, uv0: np.ndarray) -> np.ndarray | None:
+    """``expected_uv_px`` as (K, 2) float, NaN where the marker has a start; InputError for a bad shape."""
+    if expected_uv_px is None:
+        return None
+    e = np.asarray(expected_uv_px, dtype=np.float64)
+    if e.shape != uv0.shape:
+        raise InputError(f"expected positions have shape {e.shape}, the start positions {uv0.shape}: "
+                         "give one (u, v) pair (or NaN) per marker")
+    return np.where(np.isfinite(uv0).all(axis=1)[:, None], np.nan, e)
+
+
 class SSDTracker:
     """Block-matching tracker (eq. 1).  ``mode`` sets the defaults of the seven options; an option given
     explicitly overrides its preset.  ``marker_diameter_px=None`` measures it on the start frame."""
@@ -98,18 +109,23 @@ class SSDTracker:
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None) -> Track2D:
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
         """Track ``start_uv_px (K, 2)`` (NaN = no start) from ``start_frame`` in ``direction`` up to
         ``stop_frame`` (exclusive; None = the end, or frame 0 backward).  ``guide_groups (K,) int``
         (:mod:`pipelines.tracking.guides`, e.g. ``lip_guide_groups(names)``): an unseen marker's
-        prediction follows seen markers of its own group only (None = any neighbour).  Returns a
+        prediction follows seen markers of its own group only (None = any neighbour).
+        ``expected_uv_px (K, 2)``: where a marker without a start is expected on the start frame (NaN =
+        nowhere; labeling pass 2's template, for a marker it could not name in this view): it starts
+        OCCLUDED there, its prediction moves with its guides, and re-detection (``redetect``) reports it
+        once a marker-like blob shows there (the blob's look becomes its template).  Returns a
         :class:`Track2D`."""
         uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         groups = check_guide_groups(guide_groups, len(uv0))
+        expect = check_expected(expected_uv_px, uv0)
         out = Track2D.empty(len(frames), len(uv0), frames.first_frame, self.settings)
         if not np.isfinite(uv0).all(axis=1).any():
             return out  # NaN in, NaN out: nothing to follow in this view
-        run = Run(self, uv0, groups)
+        run = Run(self, uv0, groups, expect if self.options["redetect"] else None)
         stage = f"tracking {Path(video_path).name}"
         done = 0
         for index, gray in stream_frames(video_path, frames):

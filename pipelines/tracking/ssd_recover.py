@@ -36,8 +36,8 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
     accept a strict match that no other track holds (status REACQUIRED).  Tried every frame for the
     first ``REACQUIRE_EVERY_FRAME_FOR`` frames a marker is unseen, then every ``REACQUIRE_EVERY``."""
     seen = np.isfinite(new_uv).all(axis=1)
-    unseen = run.has_seed & ~seen
-    run.unseen_for = np.where(unseen, run.unseen_for + 1, 0)
+    run.unseen_for = np.where(run.wanted & ~seen, run.unseen_for + 1, 0)
+    unseen = run.has_anchor & ~seen
     if not unseen.any():
         return
     due = (run.unseen_for <= REACQUIRE_EVERY_FRAME_FOR) | (run.unseen_for % REACQUIRE_EVERY == 0)
@@ -78,10 +78,11 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
 
 def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray,
                   status: np.ndarray, conf: np.ndarray) -> None:
-    """Lost markers no template matches any more, found again as detections near their prediction
-    (:func:`pipelines.tracking.redetect.redetect`); the blob's look becomes the marker's new anchor."""
+    """Lost markers no template matches any more, and expected markers never seen yet, found (again)
+    as detections near their prediction (:func:`pipelines.tracking.redetect.redetect`); the blob's
+    look becomes the marker's new anchor."""
     seen = np.isfinite(new_uv).all(axis=1)
-    lost = run.has_seed & ~seen
+    lost = run.wanted & ~seen
     if not lost.any():
         return
     lost = np.flatnonzero(lost & view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), run.half + run.search_half))
@@ -97,6 +98,7 @@ def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, 
     run.anchor_raw[k] = view.sample(uv, run.half)
     run.anchor.put(k, pt.template_model(run.anchor_raw[k], run.fit_weights))
     run.seed_contrast[k] = np.maximum(pt.marker_appearance(view, uv, run.diameter)[0], 1e-3)
+    run.has_anchor[k] = True
 
 
 def recentre(run, view: pt.FrameView, new_uv: np.ndarray, seen: np.ndarray) -> None:

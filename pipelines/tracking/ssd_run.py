@@ -54,22 +54,30 @@ def check_complete(track: Track2D, frames: FrameRange, video_path: str | Path, d
 class Run:
     """The state of one tracking run (one video, one direction)."""
 
-    def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray):
+    def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray, expected: np.ndarray | None = None):
         self.t = tracker
         self.o = tracker.options
         self.half = tracker.mask_px // 2
         self.search_half = tracker.search_px // 2
         self.has_seed = np.isfinite(uv0).all(axis=1)
+        # has_anchor: a template to match (the seed's look, or a re-detected blob's); wanted: followed
+        # or looked for (seeded, or expected at a place without a seed)
+        self.expected = np.zeros(len(uv0), bool) if expected is None else np.isfinite(expected).all(axis=1)
+        self.expected &= ~self.has_seed
+        self.has_anchor = self.has_seed.copy()
+        self.wanted = self.has_seed | self.expected
         self.uv = uv0.copy() if self.o["subpixel"] else np.rint(uv0)
         k = len(uv0)
-        self.status = np.where(self.has_seed, TrackStatus.SEED, TrackStatus.NONE).astype(np.uint8)
+        self.status = np.select([self.has_seed, self.expected], [TrackStatus.SEED, TrackStatus.OCCLUDED],
+                                TrackStatus.NONE).astype(np.uint8)
         self.conf = self.has_seed.astype(np.float64)
         self.vel = np.zeros((k, 2))
         self.coast_vel = np.zeros((k, 2))  # an unseen marker's own (damped) velocity
         self.unseen_for = np.zeros(k, int)  # frames since last seen
         self.lost_in_conflict = np.zeros(k, bool)
-        self.pred = self.uv.copy()  # where an unseen marker is expected
-        self.guides, self.guide_ok = guide_order(uv0, guide_groups)  # same-lip neighbours, nearest first
+        start = np.where(self.expected[:, None], expected if expected is not None else np.nan, self.uv)
+        self.pred = start.copy()  # where an unseen marker is expected
+        self.guides, self.guide_ok = guide_order(start, guide_groups)  # same-lip neighbours, nearest first
         self.on_a_lip = np.asarray(guide_groups) != ANY_GROUP  # moves with its guides (the jump check)
         self.lip_rows = np.flatnonzero(self.on_a_lip)
 

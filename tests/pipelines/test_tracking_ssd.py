@@ -143,3 +143,28 @@ def test_bad_options_and_missing_video_raise_input_error(tmp_path):
         SSDTracker(mode="fast")
     with pytest.raises(InputError, match="missing"):
         SSDTracker().track(tmp_path / "none.mp4", np.zeros((1, 2)))
+
+
+def test_a_marker_hidden_at_the_start_is_found_where_it_is_expected(tmp_path):
+    """Marker 0 is hidden on frames 0-9 (an inner-lip disc on the closed lips): with its expected
+    start position (labeling pass 2's template) it is reported from the frame it shows, on its own
+    blob; without it, never."""
+    scene = occlusion_scene(hidden=(0, 10))
+    t = np.arange(scene.frames)[:, None, None]
+    lip = np.concatenate([5.0 * np.sin(2 * np.pi * t / 30), 3.0 * np.sin(2 * np.pi * t / 40 + 1)], axis=2)
+    scene.uv_px = scene.uv_px[:1] + lip  # every marker moves with the lip (its guides know where it went)
+    path = write_blob_video(tmp_path / "late.mp4", scene, noise_std=2.0)
+    start = scene.uv_px[0].copy()
+    start[0] = np.nan
+    expected = np.full_like(start, np.nan)
+    expected[0] = scene.uv_px[0, 0] + [0.8, -0.6]  # the template is not exact
+    track = SSDTracker().track(path, start, expected_uv_px=expected)
+    st = track.status[:, 0]
+    assert np.isnan(track.uv_px[:10, 0]).all() and (st[:10] == TrackStatus.OCCLUDED).all()
+    assert st[10] == TrackStatus.REACQUIRED and np.isfinite(track.uv_px[10:, 0]).all()
+    err = errors(track, scene.uv_px)
+    assert np.nanmax(err[10:, 0]) < 0.3 and np.max(err[:, 1:]) < 0.3
+    plain = SSDTracker().track(path, start)
+    assert np.isnan(plain.uv_px[:, 0]).all() and (plain.status[:, 0] == TrackStatus.NONE).all()
+    with pytest.raises(InputError, match="expected positions"):
+        SSDTracker().track(path, start, expected_uv_px=expected[:3])
