@@ -8,7 +8,9 @@ Read top to bottom, :func:`run_build` is the whole pipeline for one capture:
 3. per take (units, then sentences; ``--jobs`` processes): ``label_take``
    (pass 1: the first frame named from the layout's approximate shape);
 4. :func:`build_template`: the speaker's measured neutral face (canonical head
-   frame) from every unit's pass-1 first frame (``speaker_template.json``);
+   frame) from every unit's pass-1 first frame (a draft), every unit named again
+   from it (:func:`draft_take`), and the face measured again on those
+   (``speaker_template.json``);
 5. per take (``--jobs`` processes): ``relabel_take`` (pass 2: the first frame
    named again from that template), ``track_take``, ``triangulate_take``
    (:mod:`pipelines.take_steps`);
@@ -127,16 +129,27 @@ def _canonical_firsts(first_world_mm: list[np.ndarray], layout: Layout) -> list[
     return out
 
 
-def build_template(ws: Workspace, units: list[Take], layout: Layout) -> str:
-    """The speaker's measured neutral template from every unit's pass-1 first frame
-    (:func:`pipelines.labeling.speaker_template`), stored at ``work/speaker_template.json`` for
-    pass 2; its fingerprint is its content, so pass 2 reruns only when the template moved.
-    With no unit usable the template file is removed (pass 1's labels stand)."""
+def draft_take(capture_root: str, work_root: str, kind: str, name: str, calib_fp: str,
+               progress: Progress = silent) -> str:
+    """Pass 2 of one unit from the draft template, into ``labels_draft.json`` (runs in a worker)."""
+    capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
+    fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress)
+    return relabel_take(ws, take, cameras, capture.layout, fp, progress, draft=True)
+
+
+def build_template(ws: Workspace, units: list[Take], layout: Layout, draft: bool = False) -> str:
+    """The speaker's measured neutral template (:func:`pipelines.labeling.speaker_template`): with
+    ``draft``, from every unit's pass-1 first frame (``work/speaker_template_draft.json``); else from
+    their pass 2 from the draft (``work/speaker_template.json``, what the final pass 2 uses).  Its
+    fingerprint is its content, so pass 2 reruns only when the template moved.  With no unit usable
+    the template file is removed (pass 1's labels stand)."""
     from pipelines.labeling import speaker_template
     from pipelines.workspace import fingerprint
 
-    firsts = _canonical_firsts([load_labels(ws, t, first_pass=True)["xyz_mm"] for t in units], layout)
-    path = template_path(ws)
+    stage = "labels_pass1" if draft else "labels_draft"
+    path = template_path(ws, draft)
+    labels = [load_labels(ws, t, stage=stage) for t in units if take_paths(ws, t)[stage].is_file()]
+    firsts = _canonical_firsts([lab["xyz_mm"] for lab in labels], layout)
     if not firsts:
         path.unlink(missing_ok=True)
         return ""
@@ -235,6 +248,9 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
     ws = Workspace.for_capture(capture.root, Path(work_dir) if work_dir else None)
     cameras, calib_fp = calibrate_capture(capture, ws, progress)
     _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, progress=progress)
+    build_template(ws, unit_takes, capture.layout, draft=True)
+    _run_takes(capture, ws, unit_takes, settings.jobs, "measuring the speaker's face", draft_take, calib_fp,
+               progress=progress)
     build_template(ws, unit_takes, capture.layout)
     points_fps = _run_takes(capture, ws, takes, settings.jobs, "building takes", process_take, settings.tracker,
                             calib_fp, progress=progress)

@@ -4,7 +4,9 @@ in the working folder (:mod:`pipelines.workspace`):
 1. :func:`label_take`: find the markers in the first (neutral) frame of every
    view and name them from the layout (pass 1, ``labels_pass1.json``, with the detections);
 2. :func:`relabel_take`: name them again from the speaker's measured neutral template, once the
-   build has measured it from every unit's pass 1 (pass 2, ``labels.json``: what tracking reads);
+   build has measured it (pass 2, ``labels.json``: what tracking reads; the build first measures a
+   draft template on pass 1, names the units from it, ``labels_draft.json``, and measures the
+   template again on those: a marker pass 1 named on the wrong blob in most units is put right);
 3. :func:`track_take`: follow them through every view (``tracks.npz``); a marker pass 2 expects in a
    view but could not name there starts unseen at its expected place and is found once it shows;
 4. :func:`triangulate_take`: replay the operator's edits over the tracks, then
@@ -54,14 +56,16 @@ class TrackerSettings:
 
 def take_paths(ws: Workspace, take: Take) -> dict[str, object]:
     d = ws.take_dir(take.kind, take.name)
-    return {"dir": d, "labels_pass1": d / "labels_pass1.json", "labels": d / "labels.json",
+    return {"dir": d, "labels_pass1": d / "labels_pass1.json", "labels_draft": d / "labels_draft.json",
+            "labels": d / "labels.json",
             "tracks": d / "tracks.npz", "edits": d / "edits.jsonl",
             "points": d / "points.npz", "normalized": d / "normalized.npz"}
 
 
-def template_path(ws: Workspace):
-    """The speaker's measured neutral template of the last build (``work/speaker_template.json``)."""
-    return ws.root / "speaker_template.json"
+def template_path(ws: Workspace, draft: bool = False):
+    """The speaker's measured neutral template of the last build (``work/speaker_template.json``);
+    ``draft``: the first estimate, from pass 1 (``work/speaker_template_draft.json``)."""
+    return ws.root / ("speaker_template_draft.json" if draft else "speaker_template.json")
 
 
 def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, calib_fp: str,
@@ -93,19 +97,21 @@ def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, ca
 
 
 def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, label_fp: str,
-                 progress: Progress = silent) -> str:
+                 progress: Progress = silent, draft: bool = False) -> str:
     """Pass 2: name the first frame again from the speaker's template (:func:`template_path`, written
-    by the build); without one, pass 1's labels stand.  Writes ``labels.json``; returns its fingerprint."""
+    by the build); without one, pass 1's labels stand.  Writes ``labels.json``; returns its fingerprint.
+    ``draft``: from the draft template into ``labels_draft.json`` (what the final template is measured on)."""
     from pipelines.detection import Detections
     from pipelines.labeling import Labels, relabel_markers
     from pipelines.video import read_frame
 
     paths = take_paths(ws, take)
-    tpath = template_path(ws)
+    tpath = template_path(ws, draft)
     template = ws.load_json(tpath) if tpath.is_file() else None
     key = None if template is None else ws.stored_fingerprint(tpath)
     fp = fingerprint([], {"step": "relabel", "template": key, "look_again": True}, [label_fp])
-    if ws.up_to_date(paths["labels"], fp):
+    out = paths["labels_draft" if draft else "labels"]
+    if ws.up_to_date(out, fp):
         return fp
     first = _as_arrays(ws.load_json(paths["labels_pass1"]))
     names = list(cameras.names)
@@ -117,7 +123,7 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
         frames = {cam: read_frame(take.videos[cam], 0) for cam in names}
         labels = relabel_markers(dets, cameras, layout, np.array(template["template_mm"], float), labels,
                                  measured=np.array(template["measured"], bool), progress=progress, frames=frames)
-    ws.save_json(paths["labels"], fp, _labels_payload(names, layout, labels))
+    ws.save_json(out, fp, _labels_payload(names, layout, labels))
     return fp
 
 
@@ -139,10 +145,10 @@ def _nan_to_none(a) -> list:
     return np.where(np.isfinite(a), a, None).tolist()
 
 
-def load_labels(ws: Workspace, take: Take, first_pass: bool = False) -> dict:
-    """labels.json (``labels_pass1.json`` with ``first_pass``) with its arrays back as float
-    arrays (None -> NaN)."""
-    return _as_arrays(ws.load_json(take_paths(ws, take)["labels_pass1" if first_pass else "labels"]))
+def load_labels(ws: Workspace, take: Take, first_pass: bool = False, stage: str = "labels") -> dict:
+    """labels.json (``labels_pass1.json`` with ``first_pass``, or any ``stage`` of :func:`take_paths`:
+    ``labels_draft``) with its arrays back as float arrays (None -> NaN)."""
+    return _as_arrays(ws.load_json(take_paths(ws, take)["labels_pass1" if first_pass else stage]))
 
 
 def _as_arrays(data: dict) -> dict:

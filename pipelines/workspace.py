@@ -6,8 +6,10 @@ intermediate result, and operator edits survive a crash::
 
     work/
       calibration.json              cameras (K, dist, R, t), RMS per camera
-      speaker_template.json         the speaker's measured neutral face (labeling pass 2)
+      speaker_template_draft.json   the speaker's neutral face measured on pass 1
+      speaker_template.json         ... measured again on the draft pass 2 (labeling pass 2)
       units/<name>/labels_pass1.json  first-frame labels from the layout, and the detections
+      units/<name>/labels_draft.json  first-frame labels from the draft template
       units/<name>/labels.json      first-frame labels from the speaker template, confidence, flags
       units/<name>/tracks.npz       2D tracks per camera: uv_px (C, F, K, 2), confidence (C, F, K)
       units/<name>/edits.jsonl      operator edits, one JSON line each, appended as made
