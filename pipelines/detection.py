@@ -31,6 +31,7 @@ Pixels follow OpenCV: (u, v), pixel centres at integers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -104,10 +105,64 @@ def _disc(diameter_px: float) -> np.ndarray:
 
 
 def darkness_image(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
-    """(H, W) float32 black top-hat: how much darker than its closed background each pixel is."""
+    """(H, W) float32 black top-hat: how much darker than its closed background each pixel is
+    (whole grey levels, 0..255)."""
+    return _darkness_u8(gray, max_diameter_px).astype(np.float32)
+
+
+def _darkness_u8(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
+    """(H, W) uint8 black top-hat (a closing is never below the image, so the difference fits)."""
     # grey closing commutes with the exact uint8 -> float32 conversion; on uint8 it is ~2.5x faster
-    background = cv2.morphologyEx(gray, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
-    return background.astype(np.float32) - gray.astype(np.float32)
+    pieces = _disc_rectangles(int(np.ceil(BACKGROUND_SCALE * max_diameter_px + 2)) | 1)
+    background = _grey_op(_grey_op(gray, pieces, cv2.dilate, np.maximum), pieces, cv2.erode, np.minimum)
+    return cv2.subtract(background, gray)
+
+
+@lru_cache(maxsize=8)
+def _disc_rectangles(n: int) -> tuple[tuple[np.ndarray, tuple[int, int]], ...]:
+    """The ``n x n`` elliptic disc of :func:`_disc` as a union of centred rectangles (kernel, anchor):
+    one per distinct row half width, spanning the rows at least that wide.  A grey dilation (erosion)
+    by a union is the maximum (minimum) of the dilations (erosions) by its parts, and OpenCV filters a
+    rectangle separably (O(width + height) per pixel against O(area) for the disc): ~1.5-2x faster,
+    the same result to the grey level, borders included (each rectangle holds its anchor, so the
+    pixels outside the image are ignored either way)."""
+    kernel = _disc(n)
+    c = n // 2
+    half = [int(np.flatnonzero(row).max()) - c if row.any() else -1 for row in kernel]
+    out = []
+    for w in sorted({h for h in half if h >= 0}):
+        rows = [i for i, h in enumerate(half) if h >= w]
+        out.append((cv2.getStructuringElement(cv2.MORPH_RECT, (2 * w + 1, rows[-1] - rows[0] + 1)), (w, c - rows[0])))
+    return tuple(out)
+
+
+def _grey_op(img: np.ndarray, pieces, op, combine) -> np.ndarray:
+    """``op`` (cv2.dilate / cv2.erode) of ``img`` by the union of rectangles ``pieces``."""
+    out = None
+    for kernel, anchor in pieces:
+        part = op(img, kernel, anchor=anchor)
+        out = part if out is None else combine(out, part, out=out)
+    return out
+
+
+def _robust_sigma(dark_u8: np.ndarray) -> float:
+    """``1.4826 * median(|dark - median(dark)|)`` of a uint8 image, exactly as ``np.median`` gives it,
+    from its 256-bin histogram (no sort of the pixels)."""
+    hist = np.bincount(dark_u8.ravel(), minlength=256).astype(np.int64)
+    med = _hist_median(np.arange(256.0), hist)
+    dev = np.abs(np.arange(256.0) - med)
+    order = np.argsort(dev, kind="stable")
+    return 1.4826 * _hist_median(dev[order], hist[order])
+
+
+def _hist_median(values: np.ndarray, counts: np.ndarray) -> float:
+    """Median of a sample given as sorted distinct ``values`` with ``counts`` (mean of the two middle
+    elements for an even sample, as ``np.median``)."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    lo = values[np.searchsorted(cum, (n - 1) // 2, side="right")]
+    hi = values[np.searchsorted(cum, n // 2, side="right")]
+    return float((lo + hi) / 2)
 
 
 def _check(gray: np.ndarray, min_d: float, max_d: float, roi) -> tuple[int, int, int, int]:
@@ -128,23 +183,31 @@ def _check(gray: np.ndarray, min_d: float, max_d: float, roi) -> tuple[int, int,
 
 def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMETER_PX,
                    max_diameter_px: float = DEFAULT_MAX_DIAMETER_PX, roi: tuple[int, int, int, int] | None = None,
-                   min_contrast: float = DEFAULT_MIN_CONTRAST, consensus: bool = True) -> Detections:
+                   min_contrast: float = DEFAULT_MIN_CONTRAST, consensus: bool = True,
+                   near_px: np.ndarray | None = None, near_radius_px: float = np.inf) -> Detections:
     """Dark round markers in ``gray (H, W) uint8``, optionally only inside ``roi = (x, y, w, h)`` px.
-    See the module docstring for the method; results are sorted by score, best first."""
+    See the module docstring for the method; results are sorted by score, best first.
+
+    ``near_px (N, 2)`` (NaN rows ignored) with ``near_radius_px``: measure only the candidates whose
+    darkness peak lies within that radius of one of these points (the threshold still comes from the
+    whole ``roi``).  The detections found are the ones a full run finds there, save for a blob whose
+    duplicate maximum outside the radius would have scored higher (:func:`_one_per_blob`); give a
+    radius that covers the blob reach plus ``SAME_BLOB_FRACTION`` of a diameter beyond what is needed."""
     x0, y0, rw, rh = _check(gray, min_diameter_px, max_diameter_px, roi)
     half = int(np.ceil(max_diameter_px * 0.75)) + 2  # patch half width: the ring at 1.5 radii fits
     pad = int(np.ceil(BACKGROUND_SCALE * max_diameter_px)) + 2
     px0, py0 = max(x0 - pad, 0), max(y0 - pad, 0)
     px1, py1 = min(x0 + rw + pad, gray.shape[1]), min(y0 + rh + pad, gray.shape[0])
-    dark = darkness_image(gray[py0:py1, px0:px1], max_diameter_px)
-    inner = dark[y0 - py0:y0 - py0 + rh, x0 - px0:x0 - px0 + rw]
-    mad = np.median(np.abs(inner - np.median(inner)))
-    thr = max(min_contrast, NOISE_SIGMAS * 1.4826 * mad)
+    dark_u8 = _darkness_u8(gray[py0:py1, px0:px1], max_diameter_px)
+    thr = max(min_contrast, NOISE_SIGMAS * _robust_sigma(dark_u8[y0 - py0:y0 - py0 + rh, x0 - px0:x0 - px0 + rw]))
+    dark = dark_u8.astype(np.float32)
     smooth = cv2.GaussianBlur(dark, (0, 0), 0.8)
     peaks = (smooth >= cv2.dilate(smooth, _disc(max(min_diameter_px, 3.0)))) & (dark > thr)
     peaks[:y0 - py0] = peaks[y0 - py0 + rh:] = False
     peaks[:, :x0 - px0] = peaks[:, x0 - px0 + rw:] = False
     ys, xs = np.nonzero(peaks)
+    if near_px is not None:
+        ys, xs = _near(ys, xs, np.asarray(near_px, float).reshape(-1, 2) - [px0, py0], near_radius_px)
     if len(ys) == 0:
         return Detections.empty()
     padded = cv2.copyMakeBorder(dark, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0)
@@ -168,6 +231,16 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     uv = np.stack([xs[idx] + m["du"][idx] + px0, ys[idx] + m["dv"][idx] + py0], axis=1).astype(np.float64)
     first = _one_per_blob(uv, m["diameter"][idx])
     return Detections(uv[first], m["diameter"][idx][first], m["peak"][idx][first], np.clip(score[first], 0.0, 1.0))
+
+
+def _near(ys: np.ndarray, xs: np.ndarray, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The peaks ``(ys, xs) (N,)`` within ``radius`` px of one of ``points (P, 2)`` (u, v; NaN ignored)."""
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) == 0 or len(ys) == 0:
+        return ys[:0], xs[:0]
+    d2 = (xs[:, None] - points[None, :, 0]) ** 2 + (ys[:, None] - points[None, :, 1]) ** 2
+    keep = (d2 <= radius**2).any(axis=1)
+    return ys[keep], xs[keep]
 
 
 def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:

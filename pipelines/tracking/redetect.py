@@ -6,8 +6,9 @@ the lips are closed (its anchor holds the line) and on a bright lip rim above th
 they open (a flattened blob, no line).  Neither the anchor nor the previous-frame template matches
 it then, although the detector (:mod:`pipelines.detection`) still sees a marker there.
 
-:func:`redetect` runs the detector in the box around the lost markers' predictions and gives each
-lost marker the detection nearest its prediction when that detection is
+:func:`redetect` runs the detector in the box around the lost markers' predictions (measuring only
+the candidates near a prediction: ``CANDIDATE_REACH_PX``) and gives each lost marker the detection
+nearest its prediction when that detection is
 
 - within ``REDETECT_GATE_FRACTION`` marker diameters of the prediction,
 - not a blob another (seen) track holds (no seen track within ``CLAIMED_FRACTION`` diameters),
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, detect_markers
+from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, detect_markers
 
 #: A detection farther than this many marker diameters from the prediction is not the marker (ours).
 REDETECT_GATE_FRACTION = 0.4
@@ -40,6 +41,12 @@ BOX_MARGIN_PX = 2 * DEFAULT_MAX_DIAMETER_PX
 #: missed at 28 px, 5 of 7 at 40 px, none from 60 px on).  Without same-lip predictions the blobs it
 #: adds were taken by wrong markers (5 swaps on unit ``ang``), so it is used only with them (ours).
 LIP_BOX_MARGIN_PX = 5 * DEFAULT_MAX_DIAMETER_PX
+#: Only the candidates this near a prediction are measured (the box still sets the threshold): a
+#: detection farther than ``UNIQUE_RATIO * REDETECT_GATE_FRACTION`` diameters from every prediction
+#: changes no result, its peak lies at most a blob reach (half the largest marker + 1.5 px, the
+#: detector's centroid window) from its centre, and a duplicate maximum that would have taken its
+#: place lies within ``SAME_BLOB_FRACTION`` of the largest marker (px beyond the diameters' share).
+CANDIDATE_REACH_PX = (0.5 + SAME_BLOB_FRACTION) * DEFAULT_MAX_DIAMETER_PX + 1.5
 
 
 def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diameter_px: float,
@@ -63,7 +70,9 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
     x1, y1 = min(hi[0], w), min(hi[1], h)
     if x1 - x0 < 2 * DEFAULT_MAX_DIAMETER_PX or y1 - y0 < 2 * DEFAULT_MAX_DIAMETER_PX:
         return out  # the predictions left the image
-    det = detect_markers(gray, roi=(x0, y0, x1 - x0, y1 - y0), consensus=False).uv_px
+    radius = UNIQUE_RATIO * REDETECT_GATE_FRACTION * diameter_px + CANDIDATE_REACH_PX
+    det = detect_markers(gray, roi=(x0, y0, x1 - x0, y1 - y0), consensus=False, near_px=guess[ok],
+                         near_radius_px=radius).uv_px
     if not len(det):
         return out
     seen = np.asarray(seen_px, float).reshape(-1, 2)

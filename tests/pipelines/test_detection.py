@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from db.errors import InputError
-from pipelines.detection import Detections, detect_markers
+from pipelines.detection import BACKGROUND_SCALE, Detections, _disc, _robust_sigma, darkness_image, detect_markers
 from tests.pipelines.blobvideo import render_frame, skin_texture, wandering_scene, write_blob_video
 
 
@@ -89,3 +89,32 @@ def test_bad_input_raises_input_error(kwargs, match_text):
     args = dict(gray=np.full((100, 100), 128, np.uint8)) | kwargs
     with pytest.raises(InputError, match=match_text):
         detect_markers(**args)
+
+
+@pytest.mark.parametrize("max_diameter_px", [5.0, 9.3, 14.0])
+def test_rectangle_decomposed_closing_is_the_disc_closing_to_the_grey_level(max_diameter_px):
+    gray, _ = face_frame(3)
+    for crop in (gray, gray[7:60, 150:231]):  # borders included
+        ref = cv2.morphologyEx(crop, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
+        assert np.array_equal(darkness_image(crop, max_diameter_px), ref.astype(np.float32) - crop)
+
+
+def test_histogram_noise_estimate_is_the_median_absolute_deviation():
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 10, 4001):
+        dark = np.clip(rng.exponential(4.0, n), 0, 255).astype(np.uint8)
+        x = dark.astype(np.float64)
+        assert _robust_sigma(dark) == pytest.approx(1.4826 * np.median(np.abs(x - np.median(x))), abs=1e-12)
+
+
+def test_near_points_measure_only_the_markers_there_and_find_them_as_a_full_run_does():
+    gray, truth = face_frame(4)
+    full = detect_markers(gray, roi=(100, 150, 200, 120), consensus=False)
+    points = np.array([truth[0] + 1.0, truth[3] - [0.5, 1.0], [np.nan, np.nan]])
+    near = detect_markers(gray, roi=(100, 150, 200, 120), consensus=False, near_px=points, near_radius_px=12.0)
+    assert len(near) == 2 < len(full)
+    for uv in near.uv_px:
+        same = np.linalg.norm(full.uv_px - uv, axis=1).argmin()
+        assert np.array_equal(full.uv_px[same], uv)
+    assert match(near, truth[[0, 3]]).max() < 0.3
+    assert len(detect_markers(gray, near_px=np.full((1, 2), np.nan), near_radius_px=12.0)) == 0
