@@ -17,7 +17,6 @@ from pipelines.tracking.ssd_params import (
     DRIFT_AGREE_PX,
     FALLBACK_CONFIDENCE,
     MAX_RESIDUAL,
-    MAX_RING_FRACTION,
     MIN_CONTRAST_RATIO,
     QUICK_MAX_RESIDUAL,
     QUICK_MAX_SHIFT_PX,
@@ -118,7 +117,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     c = factor * match_confidence(res, ratio)
     st = np.full(len(i), TrackStatus.TRACKED, np.uint8)
     if o["occlusion"]:
-        st[(res > MAX_RESIDUAL) | (ring > MAX_RING_FRACTION)] = TrackStatus.LOST
+        st[(res > MAX_RESIDUAL) | (ring > run.ring_limit[act[i]])] = TrackStatus.LOST
         st[ratio < MIN_CONTRAST_RATIO] = TrackStatus.OCCLUDED
     st[~ok] = TrackStatus.LOST
     good = st == TrackStatus.TRACKED

@@ -24,6 +24,10 @@ REACQUIRE_PRIOR_PX = 4.0
 #: ``patches.marker_appearance``) is LOST (it slid onto an edge); re-acquisition needs at most the
 #: second, and must be nearer its own prediction than REACQUIRE_OWNERSHIP times any other lost one's.
 MAX_RING_FRACTION = 0.5
+#: ...or, for a marker whose ring was already dark where its template was taken (a disc on the closed
+#: lips' line: ~0.55 on the sample's inner upper lip), that ring plus RING_SLACK: it has not slid onto
+#: an edge, it sits on one (ours; without it such a disc was LOST on the next frame).
+RING_SLACK = 0.1
 REACQUIRE_MAX_RING_FRACTION = 0.35
 REACQUIRE_OWNERSHIP = 0.9
 #: Confidence of a marker found again as a detection (no template confirms it; ours).
@@ -75,3 +79,9 @@ def match_confidence(residual: np.ndarray, contrast_ratio: np.ndarray) -> np.nda
     r_term = np.clip(1.0 - (np.asarray(residual) / MAX_RESIDUAL) ** 2, 0.0, 1.0)
     c_term = (np.asarray(contrast_ratio) - MIN_CONTRAST_RATIO) / (FULL_CONTRAST_RATIO - MIN_CONTRAST_RATIO)
     return r_term * np.clip(c_term, 0.0, 1.0)
+
+
+def ring_limit(ring: np.ndarray) -> np.ndarray:
+    """(N,) how dark a followed marker's ring may get before it counts as slid onto an edge, from the
+    ring where its template was taken: ``MAX_RING_FRACTION``, or that ring + ``RING_SLACK``."""
+    return np.maximum(MAX_RING_FRACTION, np.asarray(ring, float) + RING_SLACK)

@@ -27,6 +27,7 @@ from pipelines.tracking.ssd_params import (
     RECENTRE_RING_PX,
     REDETECT_CONFIDENCE,
     match_confidence,
+    ring_limit,
 )
 
 
@@ -97,7 +98,9 @@ def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, 
     new_uv[k], status[k], conf[k] = uv, TrackStatus.REACQUIRED, REDETECT_CONFIDENCE
     run.anchor_raw[k] = view.sample(uv, run.half)
     run.anchor.put(k, pt.template_model(run.anchor_raw[k], run.fit_weights))
-    run.seed_contrast[k] = np.maximum(pt.marker_appearance(view, uv, run.diameter)[0], 1e-3)
+    contrast, ring = pt.marker_appearance(view, uv, run.diameter)
+    run.seed_contrast[k] = np.maximum(contrast, 1e-3)
+    run.ring_limit[k] = ring_limit(ring)
     run.has_anchor[k] = True
 
 

@@ -29,6 +29,7 @@ from pipelines.tracking.ssd_params import (
     VELOCITY_DAMPING,
     WEIGHT_SIGMA_FRACTION,
     match_confidence,
+    ring_limit,
 )
 from pipelines.tracking.ssd_recover import reacquire, recentre, redetect_lost
 
@@ -97,7 +98,9 @@ class Run:
         self.prev_templates = view.sample(uv_safe, self.half)
         self.anchor_raw = self.prev_templates.copy()
         self.anchor = pt.template_model(self.anchor_raw, self.fit_weights)
-        self.seed_contrast = np.maximum(pt.marker_appearance(view, uv_safe, self.diameter)[0], 1e-3)
+        contrast, ring = pt.marker_appearance(view, uv_safe, self.diameter)
+        self.seed_contrast = np.maximum(contrast, 1e-3)
+        self.ring_limit = ring_limit(ring)
         inside = view.inside(uv_safe, self.half)
         self._mark(s & ~inside, TrackStatus.LOST)
 

@@ -82,7 +82,7 @@ def test_same_lip_guides_keep_the_inner_upper_lip_when_the_lips_part(opening_uni
         d_other[:, np.arange(len(names)), np.arange(len(names))] = np.inf
         assert not (seen & (np.min(np.where(vis[:, None], d_other, np.inf), axis=2) + 1.0 < err)).any()
         assert np.median(err[seen]) < 0.2
-    assert reported["any"] < 0.5  # guided by the lower lip too: lost for most of the open-mouth frames
-    # same-lip guides keep most of them: >= 0.90 on the sample as first encoded (x264 preset fast), 0.88
-    # after re-encoding at preset veryfast; the guides' effect is the gap to "any" (< 0.5) either way
-    assert reported["lip"] >= 0.85
+    # guided by the lower lip too, they are lost for about half of the open-mouth frames; same-lip guides
+    # keep nearly all (0.98; 0.90 before a disc sitting on the lip line could keep a dark ring)
+    assert reported["any"] < 0.6
+    assert reported["lip"] >= 0.95 and reported["lip"] - reported["any"] >= 0.35
