@@ -28,6 +28,9 @@ MAX_RING_FRACTION = 0.5
 #: lips' line: ~0.55 on the sample's inner upper lip), that ring plus RING_SLACK: it has not slid onto
 #: an edge, it sits on one (ours; without it such a disc was LOST on the next frame).
 RING_SLACK = 0.1
+#: ...but at most MAX_RING_ALLOWANCE: a seed whose ring was 0.64 dark slid along the lip line onto the
+#: lower lip as the mouth opened (5-14 px off, residual 0.1-0.5) under an allowance of 0.74 (ours).
+MAX_RING_ALLOWANCE = 0.65
 REACQUIRE_MAX_RING_FRACTION = 0.35
 REACQUIRE_OWNERSHIP = 0.9
 #: Confidence of a marker found again as a detection (no template confirms it; ours).
@@ -83,5 +86,6 @@ def match_confidence(residual: np.ndarray, contrast_ratio: np.ndarray) -> np.nda
 
 def ring_limit(ring: np.ndarray) -> np.ndarray:
     """(N,) how dark a followed marker's ring may get before it counts as slid onto an edge, from the
-    ring where its template was taken: ``MAX_RING_FRACTION``, or that ring + ``RING_SLACK``."""
-    return np.maximum(MAX_RING_FRACTION, np.asarray(ring, float) + RING_SLACK)
+    ring where its template was taken: ``MAX_RING_FRACTION``, or that ring + ``RING_SLACK``, at most
+    ``MAX_RING_ALLOWANCE``."""
+    return np.clip(np.asarray(ring, float) + RING_SLACK, MAX_RING_FRACTION, MAX_RING_ALLOWANCE)
