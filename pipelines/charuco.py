@@ -20,7 +20,7 @@ between them interpolated and refined to sub-pixel precision.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -29,6 +29,7 @@ import numpy as np
 from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines.calibration import CalibrationInput, CalibrationResult, PlanarTarget, View, calibrate_cameras
+from pipelines.charuco_refine import refine_detections
 from pipelines.video import iter_frames, probe_video
 
 BOARD_TYPES = ("charuco",)
@@ -37,6 +38,11 @@ PROGRESS_EVERY = 10
 #: By default the board is looked for in at most about this many frames per video, evenly spaced
 #: (neighbouring frames show nearly the same pose; detection is the slow part).
 MAX_DETECTED_FRAMES = 300
+#: Rounds of corner refinement (fit of the ideal board in the rectified frame) and recalibration
+#: after the first calibration.  Measured on the synthetic captures (sample, seeds 11-13, against
+#: truth.h5): corner error 0.17-0.29 -> 0.02-0.05 px RMS per camera, world-frame 3D median of the
+#: calibration alone 0.22-0.59 -> 0.04-0.06 mm; a second round changed it by < 0.005 mm.
+REFINE_PASSES = 1
 #: Frame rates of one capture's videos may differ by this fraction (rounding in containers).
 FPS_TOLERANCE = 0.01
 
@@ -164,12 +170,15 @@ def detect_board_video(video_path: str | Path, board: BoardSpec, progress: Progr
 
 
 def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model: str = "standard",
-                          progress: Progress = silent, step: int | None = None) -> CalibrationResult:
+                          progress: Progress = silent, step: int | None = None,
+                          refine_passes: int = REFINE_PASSES) -> CalibrationResult:
     """Calibrate the cameras from their synchronized calibration videos.
 
     ``videos``: camera name -> video path, reference (world) camera first.
     ``step``: look at every step-th frame (the same frames in every video);
     None picks it so that about MAX_DETECTED_FRAMES frames are searched.
+    ``refine_passes``: rounds of corner refinement and recalibration
+    (:mod:`pipelines.charuco_refine`); 0 calibrates from the detected corners.
     Raises InputError naming the camera when the board is never found in its
     video, and whatever :func:`pipelines.calibration.calibrate_cameras` raises."""
     if len(videos) < 2:
@@ -198,4 +207,9 @@ def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model
         size_px=tuple(info.size_px for info in infos.values()),
         detections=tuple(detections),
     )
-    return calibrate_cameras(inp, model=model, progress=progress)
+    result = calibrate_cameras(inp, model=model, progress=progress)
+    for _ in range(refine_passes):
+        refined, _stats = refine_detections(videos, board.cv_board(), inp.detections, result, progress=progress)
+        inp = replace(inp, detections=refined)
+        result = calibrate_cameras(inp, model=model, progress=progress)
+    return result

@@ -162,6 +162,7 @@ def test_calibrate_from_rendered_videos_recovers_the_rig(rendered_videos):
     calls = []
     result = calibrate_from_videos(paths, spec, progress=lambda s, d, t: calls.append(s))
     assert any("front.mp4" in s for s in calls) and calls[-1] == "calibrating cameras"
+    assert any(s.startswith("refining the board corners") for s in calls)  # pipelines.charuco_refine
     assert result.camera_set.names == ["front", "left", "right"]
     assert result.overall_rms_px < 0.5
     for cam, true in zip(result.camera_set, RIG):
@@ -197,8 +198,11 @@ def test_default_step_bounds_the_frames_searched(rendered_videos, monkeypatch):
 
 
 # --- the synthetic speaker's calibration videos, when present ------------------------------------------
+@pytest.mark.slow
 def test_sample_capture_calibration_meets_the_issue_target():
-    """Issue 4: centre <= 1 mm, rotation <= 0.2 deg per camera (docs/geometry.md, Figures)."""
+    """Issue 4: centre <= 1 mm, rotation <= 0.2 deg per camera (docs/geometry.md, Figures); the
+    front (world) camera's principal point within 0.5 px (measured with the refined corners:
+    0.27, 0.22 px; from the detector's corners 0.64, 0.74 px), which sets the world frame."""
     h5py = pytest.importorskip("h5py")
     folder = ROOT / "sample_videos"
     truth_path = folder / "truth.h5"
@@ -212,9 +216,11 @@ def test_sample_capture_calibration_meets_the_issue_target():
     with h5py.File(truth_path, "r") as h5:
         cameras = [str(c.decode() if isinstance(c, bytes) else c) for c in h5.attrs["cameras"]]
         truth = {c: (h5[f"cameras/{c}/R"][()], h5[f"cameras/{c}/t_mm"][()]) for c in cameras}
+        front_pp = h5[f"cameras/{cameras[0]}/K"][()][:2, 2]
     result = calibrate_from_videos({c: folder / "calibration" / f"{c}.mp4" for c in cameras}, spec)
     for cam in result.camera_set:
         R, t = truth[cam.name]
         assert rotation_error_deg(R, cam.R) <= 0.2
         assert np.linalg.norm(cam.centre_mm - (-R.T @ t)) <= 1.0
+    assert np.abs(result.camera_set[0].K[:2, 2] - front_pp).max() <= 0.5
 
