@@ -8,7 +8,8 @@ in the working folder (:mod:`pipelines.workspace`):
    draft template on pass 1, names the units from it, ``labels_draft.json``, and measures the
    template again on those: a marker pass 1 named on the wrong blob in most units is put right);
 3. :func:`track_take`: follow them through every view (``tracks.npz``); a marker pass 2 expects in a
-   view but could not name there starts unseen at its expected place and is found once it shows;
+   view but could not name there starts unseen at its expected place and is found once it shows; a
+   marker unseen and then found (again) is tracked back through the gap (:mod:`pipelines.tracking.backfill`);
 4. :func:`triangulate_take`: replay the operator's edits over the tracks, then
    triangulate to world 3D (``points.npz``).
 
@@ -29,6 +30,7 @@ from db.progress import Progress, silent
 from pipelines.cameras import CameraSet
 from pipelines.capture import Take
 from pipelines.edits import EditLog, TrackSet
+from pipelines.tracking.backfill import backfill
 from pipelines.tracking.guides import lip_guide_groups
 from pipelines.workspace import Workspace, fingerprint
 
@@ -165,7 +167,8 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    fp = fingerprint([], {"step": "track", "guides": "same-lip", "expected": True, **tracker.as_dict()}, [label_fp])
+    fp = fingerprint([], {"step": "track", "guides": "same-lip", "expected": True, "backfill": True,
+                          **tracker.as_dict()}, [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
@@ -178,6 +181,8 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
         expected = None if labels.get("expected_uv_px") is None else labels["expected_uv_px"][i]
         result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report, guide_groups=groups,
                             expected_uv_px=expected)
+        if tracker.name == "ssd":  # a marker unseen and then found (again): tracked back through the gap
+            result = backfill(impl, take.videos[cam], result, groups)
         uv.append(result.uv_px)
         conf.append(result.confidence)
         status.append(result.status)

@@ -44,13 +44,9 @@ def truth_world(root: Path, name: str, kind: str = "units") -> tuple[np.ndarray,
         return g["xyz_world_mm"][()], g["visible"][()]
 
 
-ACCURACY_GAP = ("issue 4 target not met yet: 3D median 0.34 mm in the world frame (the front camera's "
-                "principal point ~0.5 px off turns the world; 0.10 mm after one rigid alignment), and ~7% of "
-                "visible marker-frames unmeasured (bench/bench_build.py, docs/benchmarks.md)")
-
-
-@pytest.mark.xfail(strict=True, reason=ACCURACY_GAP)
 def test_build_recovers_the_true_3d_markers(built):
+    """Issue 4's accuracy targets on the built capture: median <= 0.2 mm, p95 <= 0.8 mm in the world
+    frame, at least 99 % of the marker-frames two cameras see measured."""
     root, db_path, events, report = built
     db = read_database(db_path)
     assert sorted(db.units) == sorted(p.name for p in (root / "units").iterdir())

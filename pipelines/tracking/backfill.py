@@ -1,0 +1,79 @@
+"""Fill a track's gaps backward: where a marker was unseen and then found (again), it is tracked back
+from the frame where it was found.
+
+An inner-upper-lip disc on the closed lips is invisible to the detector on a unit's first frame (the
+lip line joins it), so the forward run only finds it once the lips part (:class:`SSDTracker
+<pipelines.tracking.SSDTracker>`'s ``expected_uv_px``); a disc lost for a few frames as the lips move
+is found again the same way.  From that frame on its look is known, and frame-to-frame matching can
+follow it back through the gap, where the forward run had nothing to match.  :func:`backfill` runs
+the tracker backward from each frame that ends a gap, seeded with every marker the forward run saw
+there (the others guide and compete, as forward), and takes the backward positions only
+
+- for the markers whose gap that frame ends, only inside the gap;
+- where the position is a measurement of the backward run (seed, tracked, re-acquired);
+- where no other marker's forward track lies within ``SAME_BLOB_FRACTION`` of a diameter (two tracks
+  never sit on one blob).
+
+A filled frame is a measurement like any other (its status and confidence are the backward run's);
+nothing is interpolated.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipelines.tracking.base import Track2D
+from pipelines.tracking.identity import SAME_BLOB_FRACTION
+
+#: Default marker diameter when the forward run did not record one, px.
+DEFAULT_DIAMETER_PX = 6.0
+
+
+def gaps(track: Track2D) -> list[tuple[int, int, int]]:
+    """``(marker, first unseen row, row where it is seen again)`` for every run of unseen frames that a
+    measured frame ends (a gap at the start counts; one at the end does not: nothing to track back from)."""
+    seen = track.seen
+    out = []
+    for k in range(seen.shape[1]):
+        s = seen[:, k]
+        start = None
+        for r, v in enumerate(s):
+            if not v and start is None:
+                start = r
+            elif v and start is not None:
+                out.append((k, start, r))
+                start = None
+    return out
+
+
+def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np.ndarray | None = None) -> Track2D:
+    """``forward`` (a forward run) with its gaps tracked backward (see the module docstring).  Returns
+    a new :class:`Track2D`; ``forward`` itself when there is no gap."""
+    found = gaps(forward)
+    if not found:
+        return forward
+    out = Track2D(forward.uv_px.copy(), forward.confidence.copy(), forward.status.copy(), forward.first_frame,
+                  dict(forward.settings))
+    diameter = float(forward.settings.get("marker_diameter_px") or DEFAULT_DIAMETER_PX)
+    others = np.where(forward.seen[..., None], forward.uv_px, np.nan)  # (F, K, 2) forward measurements
+    for end in sorted({g[2] for g in found}):  # one backward run per frame that ends a gap
+        mine = [(k, a) for k, a, b in found if b == end]
+        seed = np.where(forward.seen[end][:, None], forward.uv_px[end], np.nan)
+        stop = min(a for _, a in mine)
+        back = tracker.track(video_path, seed, start_frame=forward.first_frame + end, direction=-1,
+                             stop_frame=forward.first_frame + stop - 1, guide_groups=guide_groups)
+        for k, a in mine:
+            rows = np.arange(a, end)
+            rows = rows[back.seen[rows - stop, k]]
+            if not len(rows):
+                continue
+            uv = back.uv_px[rows - stop, k]
+            near = np.linalg.norm(np.delete(others[rows], k, axis=1) - uv[:, None], axis=-1)
+            clear = ~(np.nan_to_num(near, nan=np.inf) < SAME_BLOB_FRACTION * diameter).any(axis=1)
+            rows = rows[clear]
+            out.uv_px[rows, k] = back.uv_px[rows - stop, k]
+            out.confidence[rows, k] = back.confidence[rows - stop, k]
+            out.status[rows, k] = back.status[rows - stop, k]
+    return out
