@@ -1,25 +1,22 @@
-"""The video reader: frames in order, one open per probed-then-streamed video, errors for bad files."""
+"""The video reader: frames in order, probing, seeking, errors for bad files, and worker processes."""
 
 from __future__ import annotations
 
-import os
+from concurrent.futures import ProcessPoolExecutor
 
 import cv2
 import numpy as np
 import pytest
 
 from db.errors import InputError
-from pipelines import video
-from pipelines.video import iter_frames, probe_video, read_frame, release_parked_captures
+from pipelines.video import iter_frames, probe_video, read_frame
 from tests.pipelines.blobvideo import wandering_scene, write_blob_video
 
 
 @pytest.fixture
 def clip(tmp_path):
     scene = wandering_scene(12, grid=(3, 2), spacing_px=30.0, amplitude_px=4.0, size_px=(160, 120), seed=1)
-    path = write_blob_video(tmp_path / "clip.mp4", scene)
-    yield path
-    release_parked_captures()
+    return write_blob_video(tmp_path / "clip.mp4", scene)
 
 
 def reference_frames(path) -> list[np.ndarray]:
@@ -34,44 +31,26 @@ def reference_frames(path) -> list[np.ndarray]:
     return out
 
 
-def test_probe_then_stream_gives_every_frame_once_from_one_capture(clip, monkeypatch):
-    ref = reference_frames(clip)
+def test_probe_stream_and_seek_agree_with_opencv(clip):
     info = probe_video(clip)
-    assert (info.frames, info.size_px) == (len(ref), (160, 120))
-    opened = []
-    monkeypatch.setattr(video, "_open", lambda p: opened.append(p) or cv2.VideoCapture(str(p)))
-    frames = list(iter_frames(clip))
-    assert opened == []  # the probe's capture was taken over
-    assert len(frames) == len(ref) and all((a == b).all() for a, b in zip(frames, ref))
-    list(iter_frames(clip))  # nothing parked any more: a second stream opens the file
-    assert len(opened) == 1
-
-
-def test_a_probed_colour_stream_and_a_seek_are_the_same_frames(clip):
     ref = reference_frames(clip)
+    assert info.frames == len(ref) == 12 and info.size_px == (160, 120)
+    frames = list(iter_frames(clip))
+    assert len(frames) == 12 and all(np.array_equal(a, b) for a, b in zip(frames, ref))
+    assert np.array_equal(read_frame(clip, 7), ref[7])
+    assert np.array_equal(next(iter_frames(clip, start=5)), ref[5])
+
+
+def _count_frames(path) -> int:
+    return sum(1 for _ in iter_frames(path))
+
+
+def test_a_worker_process_streams_a_video_the_parent_probed(clip):
+    """`workbench build --jobs N` probes every video in the parent, then tracks in forked workers: a
+    decoder state inherited across fork must not be reused there (it hung a build)."""
     probe_video(clip)
-    colour = next(iter_frames(clip, gray=False))
-    assert colour.shape == (120, 160, 3) and (cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY) == ref[0]).all()
-    probe_video(clip)
-    assert (read_frame(clip, 5) == ref[5]).all()  # a seek opens its own capture
-    assert (next(iter_frames(clip)) == ref[0]).all()  # the parked one is still there for frame 0
-
-
-def test_a_rewritten_file_is_opened_afresh(clip, tmp_path):
-    probe_video(clip)
-    other = write_blob_video(tmp_path / "other.mp4", wandering_scene(5, grid=(2, 2), size_px=(160, 120), seed=9))
-    os.replace(other, clip)
-    assert len(list(iter_frames(clip))) == 5
-
-
-def test_at_most_parked_captures_wait(tmp_path):
-    paths = [write_blob_video(tmp_path / f"v{i}.mp4", wandering_scene(3, grid=(2, 2), size_px=(96, 64), seed=i))
-             for i in range(video.PARKED_CAPTURES + 2)]
-    for p in paths:
-        probe_video(p)
-    assert len(video._parked) == video.PARKED_CAPTURES
-    release_parked_captures()
-    assert len(video._parked) == 0
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        assert pool.submit(_count_frames, clip).result(timeout=60) == 12
 
 
 def test_bad_files_raise_input_error(tmp_path):
