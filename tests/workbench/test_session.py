@@ -148,9 +148,12 @@ def test_retrack_forward_recovers_from_a_fix(tiny):
     s.push_edit(drift)
     MoveMarker(cam=1, frame=3, marker=20, uv_px=tuple(truth[3])).do(s)
     progress = []
+    before = s.tracks.uv_px.copy()
     cmd = Retrack(cam=1, frame=3, markers=(20,), direction=1)
     cmd.do(s, progress=lambda *a: progress.append(a))
     assert progress and np.abs(s.tracks.uv_px[1, 4:, 20] - truth[4:]).max() < 1.0
+    others = np.arange(s.tracks.uv_px.shape[2]) != 20  # tracked along as guides, never changed
+    np.testing.assert_array_equal(s.tracks.uv_px[:, :, others], before[:, :, others])
     assert "re-track" in cmd.label
     cmd.undo(s)
     np.testing.assert_allclose(s.tracks.uv_px[1, 4:, 20], truth[4:] + 4.0)

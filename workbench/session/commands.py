@@ -21,6 +21,7 @@ from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines import edits
 from pipelines.edits import Edit
+from pipelines.video import probe_video
 from workbench.session.unit import UnitSession
 
 
@@ -131,7 +132,8 @@ def default_tracker():
 @dataclass
 class Retrack(Command):
     """Re-track ``markers`` of view ``cam`` from their (fixed) positions in ``frame``, forward
-    (``direction`` +1) or backward (-1).
+    (``direction`` +1) or backward (-1).  The view's other markers placed in that frame are tracked
+    along (same-lip guides and identity checks, as in the build) but only ``markers`` change.
 
     The run stops before the next frame the operator edited for that marker (a re-track never
     overwrites a fix) or at ``stop_frame`` (exclusive) / the end of the video.  The result replaces
@@ -153,9 +155,14 @@ class Retrack(Command):
         if not self.markers:
             raise InputError("select the marker to re-track first (click it in a view)")
         tracks = session.tracks
-        k = len(tracks.marker_names)
-        start = np.full((k, 2), np.nan)
-        start[list(self.markers)] = tracks.uv_px[self.cam, self.frame, list(self.markers)]
+        # every marker placed in that frame rides along (its lip neighbours guide the selected ones and
+        # compete for blobs, as in the build); only the selected markers' tracks are replaced
+        start = tracks.uv_px[self.cam, self.frame].astype(float).copy()
+        w, h = probe_video(session.video_path(self.cam)).size_px
+        outside = (start[:, 0] < 0) | (start[:, 0] > w - 1) | (start[:, 1] < 0) | (start[:, 1] > h - 1)
+        ride = np.ones(len(start), bool)
+        ride[list(self.markers)] = False
+        start[ride & outside] = np.nan  # a rider off the picture cannot be tracked: it just stays out
         missing = [tracks.marker_names[m] for m in self.markers if not np.isfinite(start[m]).all()]
         if missing:
             raise InputError(f"{missing[0]} has no position in frame {self.frame} of {tracks.cameras[self.cam]}: "
