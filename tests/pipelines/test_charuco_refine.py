@@ -128,25 +128,24 @@ def test_corners_follow_the_image_not_the_first_calibrations_lens(monkeypatch):
     assert local < 0.06 and local < 0.6 * homography
 
 
-def test_a_view_whose_pose_is_far_off_keeps_its_detected_corners():
-    rng = np.random.default_rng(7)
-    Rb, tb = pose(20.0, 0.0, 700.0)
+def refine_with_pose_off(seed: int, yaw_deg: float, offset_mm: list[float]):
+    """Render the board, detect it, and refine it from a pose ``offset_mm`` off the true one:
+    (detected view, refinement result)."""
+    rng = np.random.default_rng(seed)
+    Rb, tb = pose(yaw_deg, 0.0, 700.0)
     gray = render(CAMERA, Rb, tb, rng)
     view = BoardDetector(SPEC)(gray)
     assert view is not None
-    R_cb, t_cb = board_pose_in_camera(CAMERA, Rb, tb + [SPEC.square_mm, 0.0, 0.0])  # one square off
-    result = refine_view(gray, view, BoardTemplate.from_board(SPEC.cv_board()), CAMERA, R_cb, t_cb)
+    R_cb, t_cb = board_pose_in_camera(CAMERA, Rb, tb + np.asarray(offset_mm, float))
+    return view, refine_view(gray, view, BoardTemplate.from_board(SPEC.cv_board()), CAMERA, R_cb, t_cb)
+
+
+def test_a_view_whose_pose_is_far_off_keeps_its_detected_corners():
+    view, result = refine_with_pose_off(7, 20.0, [SPEC.square_mm, 0.0, 0.0])  # one square off
     assert not result.accepted
     np.testing.assert_array_equal(result.view[1], view[1])
 
 
 def test_a_board_mostly_outside_the_frame_is_not_refined():
-    rng = np.random.default_rng(8)
-    Rb, tb = pose(0.0, 0.0, 700.0)
-    gray = render(CAMERA, Rb, tb, rng)
-    view = BoardDetector(SPEC)(gray)
-    assert view is not None
-    far = tb + [600.0, 0.0, 0.0]  # the calibration puts the board beside the image
-    result = refine_view(gray, view, BoardTemplate.from_board(SPEC.cv_board()), CAMERA, *board_pose_in_camera(
-        CAMERA, Rb, far))
+    _, result = refine_with_pose_off(8, 0.0, [600.0, 0.0, 0.0])  # the calibration puts it beside the image
     assert not result.accepted and np.isnan(result.correlation)
