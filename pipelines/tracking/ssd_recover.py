@@ -100,7 +100,7 @@ def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, 
     run.anchor.put(k, pt.template_model(run.anchor_raw[k], run.fit_weights))
     contrast, ring = pt.marker_appearance(view, uv, run.diameter)
     run.seed_contrast[k] = np.maximum(contrast, 1e-3)
-    run.ring_limit[k] = ring_limit(ring)
+    run.ring_limit[k] = np.maximum(run.ring_limit[k], ring_limit(ring))  # it was seen on a line before: may be again
     run.has_anchor[k] = True
 
 

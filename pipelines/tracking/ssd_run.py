@@ -23,6 +23,7 @@ from pipelines.tracking.ssd_params import (
     FLOW_MAX_CORRECTION,
     FLOW_WIN_PX,
     MAX_GUIDE_DEVIATION,
+    MAX_RING_ALLOWANCE,
     MIN_GUIDES,
     MIN_WEIGHT_SIGMA_PX,
     PROGRESS_EVERY,
@@ -100,7 +101,9 @@ class Run:
         self.anchor = pt.template_model(self.anchor_raw, self.fit_weights)
         contrast, ring = pt.marker_appearance(view, uv_safe, self.diameter)
         self.seed_contrast = np.maximum(contrast, 1e-3)
-        self.ring_limit = ring_limit(ring)
+        # an expected marker the first frame could not show sits on something dark (the closed lips'
+        # line): it may be followed there once found
+        self.ring_limit = np.where(self.expected, MAX_RING_ALLOWANCE, ring_limit(ring))
         inside = view.inside(uv_safe, self.half)
         self._mark(s & ~inside, TrackStatus.LOST)
 
