@@ -13,7 +13,6 @@ from pipelines.tracking import patches as pt
 from pipelines.tracking.base import TrackStatus
 from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
 from pipelines.tracking.ssd_params import (
-    MAX_RING_FRACTION,
     MIN_CONTRAST_RATIO,
     REACQUIRE_EVERY,
     REACQUIRE_EVERY_FRAME_FOR,
@@ -26,6 +25,7 @@ from pipelines.tracking.ssd_params import (
     RECENTRE_MAX_SHIFT_PX,
     RECENTRE_RING_PX,
     REDETECT_CONFIDENCE,
+    RING_SLACK,
     match_confidence,
     ring_limit,
 )
@@ -51,7 +51,7 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
     offset, _, _ = pt.surface_minimum(surface, True, prior)
     coarse = centre[cand] + offset
     ratio, ring = pt.marker_appearance(view, coarse, run.diameter)  # cheap screen before refining
-    keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= MAX_RING_FRACTION)
+    keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= run.ring_limit[cand])
     cand, coarse = cand[keep], coarse[keep]
     if len(cand) == 0:
         return
@@ -60,7 +60,9 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
     ratio, ring = pt.marker_appearance(view, np.where(ok[:, None], found, 0.0), run.diameter)
     ratio = ratio / run.seed_contrast[cand]
     ok &= (res <= REACQUIRE_MAX_RESIDUAL) & (ratio >= REACQUIRE_MIN_CONTRAST_RATIO)
-    ok &= ring <= REACQUIRE_MAX_RING_FRACTION  # a marker-like island, not an edge
+    # a marker-like island, not an edge; a marker whose template sits on a line (the closed lips) may
+    # look as edge-like as its template does
+    ok &= ring <= np.maximum(REACQUIRE_MAX_RING_FRACTION, run.ring_limit[cand] - RING_SLACK)
     if not ok.any():
         return
     lost_guess = np.where(unseen[:, None], guess, np.nan)  # where the lost markers are expected
