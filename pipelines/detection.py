@@ -41,6 +41,9 @@ from db.errors import InputError
 #: Default marker size range, px (equivalent diameter at SHAPE_LEVEL darkness).
 DEFAULT_MIN_DIAMETER_PX = 2.5
 DEFAULT_MAX_DIAMETER_PX = 14.0
+#: A marker's diameter where none was measured (no detection in the view), px: the paper56 discs at
+#: 640x480 measure 5-6 px.
+TYPICAL_DIAMETER_PX = 6.0
 #: Least peak darkness of a marker, grey levels (black marker on skin: ~100).
 DEFAULT_MIN_CONTRAST = 25.0
 #: Threshold: at least this many robust standard deviations of the darkness image.
@@ -231,6 +234,27 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     uv = np.stack([xs[idx] + m["du"][idx] + px0, ys[idx] + m["dv"][idx] + py0], axis=1).astype(np.float64)
     first = _one_per_blob(uv, m["diameter"][idx])
     return Detections(uv[first], m["diameter"][idx][first], m["peak"][idx][first], np.clip(score[first], 0.0, 1.0))
+
+
+def detect_around(gray: np.ndarray, points_px: np.ndarray, margin_px: float,
+                  near_radius_px: float = np.inf) -> np.ndarray:
+    """Sub-pixel centres ``(N, 2)`` of the markers found without the consensus in the box reaching
+    ``margin_px`` beyond the finite ``points_px (P, 2)`` (NaN rows ignored), measuring only candidates
+    within ``near_radius_px`` of a point (see :func:`detect_markers`); none when the box, clipped to
+    the frame, is narrower than two of the largest markers (the points left the image).  Where a
+    tracker or a template expects markers that the whole-frame detection did not give."""
+    pts = np.asarray(points_px, float).reshape(-1, 2)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return np.zeros((0, 2))
+    h, w = gray.shape
+    lo = np.maximum(np.floor(pts.min(axis=0) - margin_px), 0).astype(int)
+    hi = np.minimum(np.ceil(pts.max(axis=0) + margin_px), [w, h]).astype(int)
+    if (hi - lo < 2 * DEFAULT_MAX_DIAMETER_PX).any():
+        return np.zeros((0, 2))
+    near = pts if np.isfinite(near_radius_px) else None
+    return detect_markers(gray, roi=(lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]), consensus=False,
+                          near_px=near, near_radius_px=near_radius_px).uv_px
 
 
 def _near(ys: np.ndarray, xs: np.ndarray, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:

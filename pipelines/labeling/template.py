@@ -29,7 +29,13 @@ from scipy.spatial import cKDTree
 from db.layout import Layout
 from db.progress import Progress, silent
 from pipelines.cameras import CameraSet
-from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, Detections
+from pipelines.detection import (
+    DEFAULT_MAX_DIAMETER_PX,
+    SAME_BLOB_FRACTION,
+    TYPICAL_DIAMETER_PX,
+    Detections,
+    detect_around,
+)
 from pipelines.labeling.naming import (
     FLAG_CONFIDENCE,
     ONE_VIEW_FACTOR,
@@ -179,9 +185,9 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
     if frames is not None:
         pred = template @ pose[0].T + pose[1]
         for c, cam in enumerate(cameras):
-            proj = np.where(_faces(cam, pred, normals @ pose[0].T)[:, None], cam.project(pred), np.nan)
-            extra = look_again(frames[cam.name], np.where(filled[:, None], np.nan, proj), uv_det[c],
-                               float(np.median(detections[cam.name].diameter_px)) if len(uv_det[c]) else 6.0)
+            proj = _facing_projection(cam, pred, normals @ pose[0].T)
+            diameter = float(np.median(detections[cam.name].diameter_px)) if len(uv_det[c]) else TYPICAL_DIAMETER_PX
+            extra = look_again(frames[cam.name], np.where(filled[:, None], np.nan, proj), uv_det[c], diameter)
             uv_det[c] = np.vstack([uv_det[c], extra])
     for rnd in range(RELABEL_ROUNDS):
         progress(STAGE, rnd, RELABEL_ROUNDS + 1)
@@ -191,7 +197,7 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
         uv = np.full((n_cam, k, 2), np.nan)
         gates = np.full((n_cam, k), np.nan)
         for c, cam in enumerate(cameras):
-            proj = np.where(_faces(cam, pred, normal)[:, None], cam.project(pred), np.nan)
+            proj = _facing_projection(cam, pred, normal)
             pick, gates[c] = _assign_view(proj, uv_det[c], filled)
             # a pass-1 label inside the gate that pass 2 left open (ambiguous) is kept
             keep1 = (pick < 0) & np.isfinite(first.uv_px[c]).all(axis=1)
@@ -209,16 +215,17 @@ def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layou
         pose = new
     uv[~used & np.isfinite(xyz).all(axis=1)[None]] = np.nan  # a view that disagrees with the others
     labels = _score(uv, xyz, used, tri.per_view_err_px[:, 0], pred, cameras, gates, first, layout, progress)
-    expected = np.stack([np.where(_faces(cam, pred, normal)[:, None], cam.project(pred), np.nan) for cam in cameras])
+    expected = np.stack([_facing_projection(cam, pred, normal) for cam in cameras])
     labels.expected_uv_px = np.where(np.isfinite(labels.uv_px), np.nan, expected)
     return labels
 
 
-def _faces(cam, xyz: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """(K,) bool: the markers at ``xyz (K, 3)`` with outward ``normal (K, 3)`` face camera ``cam``."""
+def _facing_projection(cam, xyz: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(K, 2) px: the markers at ``xyz (K, 3)`` projected into camera ``cam``, NaN where their outward
+    ``normal (K, 3)`` does not face it (cosine at most ``VISIBLE_COS``)."""
     to_cam = cam.centre_mm - xyz
     cos = (normal * to_cam).sum(1) / np.linalg.norm(normal, axis=1) / np.linalg.norm(to_cam, axis=1)
-    return cos > VISIBLE_COS
+    return np.where((cos > VISIBLE_COS)[:, None], cam.project(xyz), np.nan)
 
 
 def look_again(gray: np.ndarray, proj: np.ndarray, uv_det: np.ndarray, diameter_px: float) -> np.ndarray:
@@ -230,8 +237,6 @@ def look_again(gray: np.ndarray, proj: np.ndarray, uv_det: np.ndarray, diameter_
     (``diameter_px``), the detector runs again without the consensus, in the box around those
     markers; a new blob is kept when it lies within that reach of such a marker and is not one of
     ``uv_det``.  Returns ``(N, 2)`` px; the assignment then treats them like any detection."""
-    from pipelines.detection import detect_markers
-
     fin = np.isfinite(proj).all(axis=1)
     reach = LOOK_AGAIN_FRACTION * diameter_px
     if len(uv_det):
@@ -239,12 +244,7 @@ def look_again(gray: np.ndarray, proj: np.ndarray, uv_det: np.ndarray, diameter_
         fin &= ~near
     if not fin.any():
         return np.zeros((0, 2))
-    h, w = gray.shape
-    lo = np.maximum(np.floor(proj[fin].min(axis=0) - LOOK_AGAIN_BOX_MARGIN_PX), 0).astype(int)
-    hi = np.minimum(np.ceil(proj[fin].max(axis=0) + LOOK_AGAIN_BOX_MARGIN_PX), [w, h]).astype(int)
-    if (hi - lo < 2 * DEFAULT_MAX_DIAMETER_PX).any():
-        return np.zeros((0, 2))
-    new = detect_markers(gray, roi=(lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]), consensus=False).uv_px
+    new = detect_around(gray, proj[fin], LOOK_AGAIN_BOX_MARGIN_PX)
     if not len(new):
         return np.zeros((0, 2))
     if len(uv_det):  # the same blob as a detection we have

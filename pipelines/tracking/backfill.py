@@ -24,11 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipelines.detection import TYPICAL_DIAMETER_PX
 from pipelines.tracking.base import Track2D
 from pipelines.tracking.identity import SAME_BLOB_FRACTION
-
-#: Default marker diameter when the forward run did not record one, px.
-DEFAULT_DIAMETER_PX = 6.0
 
 
 def gaps(track: Track2D) -> list[tuple[int, int, int]]:
@@ -56,7 +54,7 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np
         return forward
     out = Track2D(forward.uv_px.copy(), forward.confidence.copy(), forward.status.copy(), forward.first_frame,
                   dict(forward.settings))
-    diameter = float(forward.settings.get("marker_diameter_px") or DEFAULT_DIAMETER_PX)
+    diameter = float(forward.settings.get("marker_diameter_px") or TYPICAL_DIAMETER_PX)
     others = np.where(forward.seen[..., None], forward.uv_px, np.nan)  # (F, K, 2) forward measurements
     for end in sorted({g[2] for g in found}):  # one backward run per frame that ends a gap
         mine = [(k, a) for k, a, b in found if b == end]

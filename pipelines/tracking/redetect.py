@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, detect_markers
+from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, detect_around
 
 #: A detection farther than this many marker diameters from the prediction is not the marker (ours).
 REDETECT_GATE_FRACTION = 0.4
@@ -63,16 +63,8 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
     ok = np.isfinite(guess).all(axis=1)
     if not ok.any():
         return out
-    h, w = gray.shape
-    lo = np.floor(guess[ok].min(axis=0) - box_margin_px).astype(int)
-    hi = np.ceil(guess[ok].max(axis=0) + box_margin_px).astype(int)
-    x0, y0 = max(lo[0], 0), max(lo[1], 0)
-    x1, y1 = min(hi[0], w), min(hi[1], h)
-    if x1 - x0 < 2 * DEFAULT_MAX_DIAMETER_PX or y1 - y0 < 2 * DEFAULT_MAX_DIAMETER_PX:
-        return out  # the predictions left the image
     radius = UNIQUE_RATIO * REDETECT_GATE_FRACTION * diameter_px + CANDIDATE_REACH_PX
-    det = detect_markers(gray, roi=(x0, y0, x1 - x0, y1 - y0), consensus=False, near_px=guess[ok],
-                         near_radius_px=radius).uv_px
+    det = detect_around(gray, guess[ok], box_margin_px, radius)  # none when the predictions left the image
     if not len(det):
         return out
     seen = np.asarray(seen_px, float).reshape(-1, 2)
