@@ -148,8 +148,7 @@ def build_template(ws: Workspace, units: list[Take], layout: Layout, draft: bool
 
     stage = "labels_pass1" if draft else "labels_draft"
     path = template_path(ws, draft)
-    labels = [load_labels(ws, t, stage=stage) for t in units if take_paths(ws, t)[stage].is_file()]
-    firsts = _canonical_firsts([lab["xyz_mm"] for lab in labels], layout)
+    firsts = _canonical_firsts([load_labels(ws, t, stage=stage)["xyz_mm"] for t in units], layout)
     if not firsts:
         path.unlink(missing_ok=True)
         return ""

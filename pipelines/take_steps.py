@@ -147,10 +147,10 @@ def _nan_to_none(a) -> list:
     return np.where(np.isfinite(a), a, None).tolist()
 
 
-def load_labels(ws: Workspace, take: Take, first_pass: bool = False, stage: str = "labels") -> dict:
-    """labels.json (``labels_pass1.json`` with ``first_pass``, or any ``stage`` of :func:`take_paths`:
-    ``labels_draft``) with its arrays back as float arrays (None -> NaN)."""
-    return _as_arrays(ws.load_json(take_paths(ws, take)["labels_pass1" if first_pass else stage]))
+def load_labels(ws: Workspace, take: Take, stage: str = "labels") -> dict:
+    """labels.json (or another ``stage`` of :func:`take_paths`: ``labels_pass1``, ``labels_draft``) with
+    its arrays back as float arrays (None -> NaN)."""
+    return _as_arrays(ws.load_json(take_paths(ws, take)[stage]))
 
 
 def _as_arrays(data: dict) -> dict:

@@ -26,10 +26,8 @@ from pipelines.tracking.ssd_params import (
     MAX_RING_ALLOWANCE,
     MIN_GUIDES,
     MIN_WEIGHT_SIGMA_PX,
-    PROGRESS_EVERY,
     VELOCITY_DAMPING,
     WEIGHT_SIGMA_FRACTION,
-    match_confidence,
     ring_limit,
 )
 from pipelines.tracking.ssd_recover import reacquire, recentre, redetect_lost
@@ -44,7 +42,7 @@ FLOW_WINDOW_REACH_PX = (FLOW_WIN_PX // 2 + 4) * 2**FLOW_LEVELS
 #: Lucas-Kanade stopping rule: at most 20 iterations or a step below 0.03 px.
 _FLOW_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
-__all__ = ["PROGRESS_EVERY", "Run", "check_complete", "match_confidence"]
+__all__ = ["Run", "check_complete"]
 
 
 def check_complete(track: Track2D, frames: FrameRange, video_path: str | Path, done: int) -> None:
@@ -77,7 +75,9 @@ class Run:
         self.coast_vel = np.zeros((k, 2))  # an unseen marker's own (damped) velocity
         self.unseen_for = np.zeros(k, int)  # frames since last seen
         self.lost_in_conflict = np.zeros(k, bool)
-        start = np.where(self.expected[:, None], expected if expected is not None else np.nan, self.uv)
+        start = self.uv.copy()
+        if expected is not None:
+            start[self.expected] = expected[self.expected]
         self.pred = start.copy()  # where an unseen marker is expected
         self.guides, self.guide_ok = guide_order(start, guide_groups)  # same-lip neighbours, nearest first
         self.on_a_lip = np.asarray(guide_groups) != ANY_GROUP  # moves with its guides (the jump check)

@@ -14,15 +14,24 @@ from tests.conftest import SAMPLE_CAPTURE
 h5py = pytest.importorskip("h5py")
 
 
-@pytest.fixture(scope="module")
-def unit():
+def front_view(name: str | None = None):
+    """The sample capture's unit ``name`` (default: the first) in the front view: (video, truth uv
+    (F, K, 2), visible (F, K), marker names); skips when the sample or the unit is absent."""
     truth = SAMPLE_CAPTURE / "truth.h5"
     if not truth.is_file():
         pytest.skip(f"{truth} not found: run `make sample-videos`")
     with h5py.File(truth, "r") as h5:
-        name = sorted(h5["units"])[0]
-        uv, vis = h5[f"units/{name}/uv_px"][0], h5[f"units/{name}/visible"][0]  # front view
-    return SAMPLE_CAPTURE / "units" / name / "front.mp4", uv, vis
+        name = name or sorted(h5["units"])[0]
+        if name not in h5["units"]:
+            pytest.skip(f"sample capture has no unit {name!r}")
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in h5["layout/names"][()]]
+        uv, vis = h5[f"units/{name}/uv_px"][0], h5[f"units/{name}/visible"][0]
+    return SAMPLE_CAPTURE / "units" / name / "front.mp4", uv, vis, names
+
+
+@pytest.fixture(scope="module")
+def unit():
+    return front_view()[:3]
 
 
 def test_front_view_markers_are_detected_on_the_neutral_frame(unit):
@@ -54,15 +63,7 @@ def test_production_tracking_is_subpixel_and_never_swaps(unit):
 @pytest.fixture(scope="module")
 def opening_unit():
     """Unit ``hao``, front view: the lips part 5 mm and the inner-upper-lip discs change look."""
-    truth = SAMPLE_CAPTURE / "truth.h5"
-    if not truth.is_file():
-        pytest.skip(f"{truth} not found: run `make sample-videos`")
-    with h5py.File(truth, "r") as h5:
-        if "hao" not in h5["units"]:
-            pytest.skip("sample capture has no unit 'hao'")
-        names = [n.decode() if isinstance(n, bytes) else str(n) for n in h5["layout/names"][()]]
-        uv, vis = h5["units/hao/uv_px"][0], h5["units/hao/visible"][0]
-    return SAMPLE_CAPTURE / "units" / "hao" / "front.mp4", uv, vis, names
+    return front_view("hao")
 
 
 def test_same_lip_guides_keep_the_inner_upper_lip_when_the_lips_part(opening_unit):
