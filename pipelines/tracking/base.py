@@ -114,6 +114,15 @@ class FrameRange:
         return len(self.indices)
 
 
+def outside_frame(uv_px: np.ndarray, size_px: tuple[int, int]) -> np.ndarray:
+    """(K,) bool: the finite positions ``uv_px (K, 2)`` that lie outside a ``size_px = (w, h)`` frame
+    (pixel centres 0 .. w-1, 0 .. h-1); NaN rows are not outside."""
+    uv = np.asarray(uv_px, float)
+    w, h = size_px
+    ok = np.isfinite(uv).all(axis=1)
+    return ok & ((uv[:, 0] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] < 0) | (uv[:, 1] > h - 1))
+
+
 def check_request(video_path: str | Path, start_uv_px: np.ndarray, start_frame: int, direction: int,
                   stop_frame: int | None) -> tuple[np.ndarray, FrameRange]:
     """Validate a ``track`` call; returns ``start_uv_px`` as (K, 2) float64 and the frame range.
@@ -132,11 +141,10 @@ def check_request(video_path: str | Path, start_uv_px: np.ndarray, start_frame: 
     if (stop - start_frame) * direction <= 0:
         raise InputError(f"stop frame {stop_frame} lies before start frame {start_frame} in direction {direction}: "
                          "nothing to track; swap them or change the direction")
-    w, h = info.size_px
-    ok = np.isfinite(uv).all(axis=1)
-    outside = ok & ((uv[:, 0] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] < 0) | (uv[:, 1] > h - 1))
+    outside = outside_frame(uv, info.size_px)
     if outside.any():
         k = int(np.flatnonzero(outside)[0])
+        w, h = info.size_px
         raise InputError(f"start position of marker {k} ({uv[k, 0]:.1f}, {uv[k, 1]:.1f}) px is outside the "
                          f"{w}x{h} frame: fix the start positions")
     return uv, FrameRange(int(start_frame), stop, direction)

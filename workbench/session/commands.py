@@ -21,6 +21,7 @@ from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines import edits
 from pipelines.edits import Edit
+from pipelines.tracking.base import outside_frame
 from pipelines.video import probe_video
 from workbench.session.unit import UnitSession
 
@@ -158,8 +159,7 @@ class Retrack(Command):
         # every marker placed in that frame rides along (its lip neighbours guide the selected ones and
         # compete for blobs, as in the build); only the selected markers' tracks are replaced
         start = tracks.uv_px[self.cam, self.frame].astype(float).copy()
-        w, h = probe_video(session.video_path(self.cam)).size_px
-        outside = (start[:, 0] < 0) | (start[:, 0] > w - 1) | (start[:, 1] < 0) | (start[:, 1] > h - 1)
+        outside = outside_frame(start, probe_video(session.video_path(self.cam)).size_px)
         ride = np.ones(len(start), bool)
         ride[list(self.markers)] = False
         start[ride & outside] = np.nan  # a rider off the picture cannot be tracked: it just stays out
