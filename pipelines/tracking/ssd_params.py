@@ -71,6 +71,14 @@ MIN_GUIDES = 2
 #: diameters jumped onto another blob (ours: neighbouring discs are 1.4-1.7 diameters apart; the
 #: inner lip outruns the middle lip by up to ~0.5 diameter per frame when the mouth opens).
 MAX_GUIDE_DEVIATION = 1.0
+#: Across the guides' motion the same test allows this many diameters only (ours: over the true motion
+#: of 431 000 lip marker-frames of eight synthetic captures a lip marker's deviation from its guides
+#: reached 0.68 diameter along their motion but 0.58 across it, and 0.33 where they moved under
+#: ``GUIDE_DIRECTION_MIN_PX``; a disc sliding off the opening upper lip into the mouth moved 0.92
+#: diameter across its guides' motion: seed 33, unit ``wen``).
+MAX_GUIDE_ACROSS = 0.75
+#: Guides moving less than this (px per frame) give no direction: the whole deviation counts as across.
+GUIDE_DIRECTION_MIN_PX = 0.5
 #: Frames between progress reports.
 PROGRESS_EVERY = 10
 

@@ -22,6 +22,8 @@ from pipelines.tracking.ssd_params import (
     FLOW_LEVELS,
     FLOW_MAX_CORRECTION,
     FLOW_WIN_PX,
+    GUIDE_DIRECTION_MIN_PX,
+    MAX_GUIDE_ACROSS,
     MAX_GUIDE_DEVIATION,
     MAX_RING_ALLOWANCE,
     MIN_GUIDES,
@@ -42,13 +44,28 @@ FLOW_WINDOW_REACH_PX = (FLOW_WIN_PX // 2 + 4) * 2**FLOW_LEVELS
 #: Lucas-Kanade stopping rule: at most 20 iterations or a step below 0.03 px.
 _FLOW_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
-__all__ = ["Run", "check_complete"]
+__all__ = ["Run", "check_complete", "jumped"]
 
 
 def check_complete(track: Track2D, frames: FrameRange, video_path: str | Path, done: int) -> None:
     """InputError when not even the start frame could be decoded."""
     if done == 0:
         raise InputError(f"video {video_path} has no frame {frames.start}: it may be truncated; record it again")
+
+
+def jumped(disp_px: np.ndarray, motion_px: np.ndarray, diameter_px: float) -> np.ndarray:
+    """(K,) bool: a lip marker's frame displacement ``disp_px (K, 2)`` left its guides' mean motion
+    ``motion_px (K, 2)``: by more than ``MAX_GUIDE_DEVIATION`` diameters (the inner lip outruns the
+    middle lip when the mouth opens), or by more than ``MAX_GUIDE_ACROSS`` across that motion; guides
+    slower than ``GUIDE_DIRECTION_MIN_PX`` give no direction (the whole deviation is across).  NaN: False."""
+    dev = disp_px - motion_px
+    speed = np.hypot(*motion_px.T)
+    moving = speed >= GUIDE_DIRECTION_MIN_PX
+    unit = np.where(moving[:, None], motion_px / np.where(moving, speed, 1.0)[:, None], 0.0)
+    size = np.hypot(*dev.T)
+    across = np.where(moving, np.abs(dev[:, 0] * unit[:, 1] - dev[:, 1] * unit[:, 0]), size)
+    with np.errstate(invalid="ignore"):
+        return (size > MAX_GUIDE_DEVIATION * diameter_px) | (across > MAX_GUIDE_ACROSS * diameter_px)
 
 
 class Run:
@@ -164,7 +181,7 @@ class Run:
         """Where each lip-group marker should be after this frame's motion of its seen same-lip guides
         (:mod:`pipelines.tracking.guides`): last position + their mean displacement, (K, 2) px; ``guess``
         for ``ANY_GROUP`` markers and with fewer than ``MIN_GUIDES`` guides seen.  A followed lip marker
-        that moved more than ``MAX_GUIDE_DEVIATION`` diameters unlike its guides jumped onto another
+        that moved unlike its guides (:func:`jumped`) jumped onto another
         blob: it is made LOST (in place) and looked for again at this prediction."""
         if len(self.lip_rows) == 0:
             return guess
@@ -175,7 +192,7 @@ class Run:
             motion, counts = self._guided_motion(disp, self.lip_rows)
             # a marker in a conflict coasts (see _carry_predictions): its neighbour is the other track
             guided = (counts >= MIN_GUIDES) & ~self.lost_in_conflict & (status != TrackStatus.CONFLICT)
-            off = np.hypot(*(disp - motion).T) > MAX_GUIDE_DEVIATION * self.diameter
+            off = jumped(disp, motion, self.diameter)
             jump = both & guided & self.on_a_lip & off
             if not jump.any():
                 break

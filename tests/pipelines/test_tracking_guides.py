@@ -47,3 +47,30 @@ def test_bad_guide_groups_are_refused():
     with pytest.raises(InputError):
         check_guide_groups([1, 2], 3)
     assert check_guide_groups(None, 3).tolist() == [ANY_GROUP] * 3
+
+
+def test_a_disc_sliding_across_its_lips_motion_has_jumped():
+    from pipelines.tracking.ssd_run import jumped
+
+    # seed 33, unit wen, right view, frame 5: the upper lip opened right, lip_inner_upper_r2's track slid
+    # down into the mouth; 6.6 px off its guides, under one 6.79 px diameter, but almost all across
+    disp, motion = np.array([[3.76, 6.86]]), np.array([[5.87, 0.59]])
+    assert np.hypot(*(disp - motion)[0]) < 6.79
+    assert jumped(disp, motion, 6.79).tolist() == [True]
+
+
+def test_the_inner_lip_may_outrun_its_guides_along_their_motion():
+    from pipelines.tracking.ssd_run import jumped
+
+    motion = np.array([[2.0, 0.0]] * 4)
+    # 0.88 diameter along; 0.88 / 0.59 across; 0.95 along and 0.65 across but 1.15 in all (seed 31, tu)
+    disp = np.array([[8.0, 0.0], [2.0, 6.0], [2.0, -4.0], [8.45, 4.4]])
+    assert jumped(disp, motion, 6.8).tolist() == [False, True, False, True]
+
+
+def test_still_guides_judge_the_whole_deviation_and_nan_never_jumps():
+    from pipelines.tracking.ssd_run import jumped
+
+    motion = np.array([[0.1, 0.0], [0.1, 0.0], [np.nan, np.nan], [0.0, 0.0]])
+    disp = np.array([[0.0, 5.5], [0.0, 4.5], [9.0, 9.0], [np.nan, np.nan]])
+    assert jumped(disp, motion, 6.8).tolist() == [True, False, False, False]
