@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from db.errors import InputError
+from pipelines.tracking import kernels
 
 #: Guide group of markers that any marker may guide (corners, face points).
 ANY_GROUP = 0
@@ -81,12 +82,8 @@ def guided_motion(disp_px: np.ndarray, order: np.ndarray, allowed: np.ndarray,
     ``disp_px (K, 2)`` this frame's displacement of every marker, px (NaN = not seen in both
     frames); ``order``, ``allowed`` from :func:`guide_order`, or R of their rows (the markers whose
     motion is wanted).  Returns ``motion (R, 2)`` px (0 where no guide is seen) and ``counts (R,)`` the
-    guides used (R = K for whole tables)."""
+    guides used (R = K for whole tables).  Compiled: :func:`pipelines.tracking.kernels.guided_motion`."""
     if len(disp_px) < 2:
         return np.zeros((len(order), 2)), np.zeros(len(order), int)
-    nb = disp_px[order]  # (K, K-1, 2)
-    valid = allowed & np.isfinite(nb).all(axis=-1)
-    use = valid & (np.cumsum(valid, axis=1) <= n_guides)
-    counts = use.sum(axis=1)
-    total = np.where(use[..., None], nb, 0.0).sum(axis=1)
-    return total / np.maximum(counts, 1)[:, None], counts
+    return kernels.guided_motion(np.ascontiguousarray(disp_px, np.float64), np.ascontiguousarray(order, np.int64),
+                                 np.ascontiguousarray(allowed, np.bool_), int(n_guides))

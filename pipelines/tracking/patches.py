@@ -11,7 +11,8 @@ from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
-from scipy.ndimage import minimum_filter
+
+from pipelines.tracking import kernels as kn
 
 #: Gauss-Newton stops when every marker's step is below this (px).
 REFINE_TOL_PX = 0.01
@@ -46,31 +47,18 @@ class FrameView:
                     & (uv_px[:, 1] - radius >= 0) & (uv_px[:, 1] + radius <= self.height - 1))
 
     def sample(self, uv_px: np.ndarray, half: int) -> np.ndarray:
-        """(N, P, P) bilinear samples centred exactly on ``uv_px (N, 2)`` (sub-pixel)."""
-        n, p = len(uv_px), 2 * half + 1
-        d = _offsets(half)
-        mx = np.empty((n, p, p), np.float32)
-        my = np.empty((n, p, p), np.float32)
-        mx[:] = ((uv_px[:, 0] - self.x0).astype(np.float32)[:, None] + d)[:, None, :]
-        my[:] = ((uv_px[:, 1] - self.y0).astype(np.float32)[:, None] + d)[:, :, None]
-        out = cv2.remap(self.img, mx.reshape(n * p, p), my.reshape(n * p, p), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-        return out.reshape(n, p, p)
+        """(N, P, P) float32 bilinear samples centred exactly on ``uv_px (N, 2)`` (sub-pixel; edge
+        pixels replicated beyond the crop; NaN patch for a NaN position)."""
+        return kn.sample_patches(self.img, self.local(uv_px), int(half))
+
+    def local(self, uv_px: np.ndarray) -> np.ndarray:
+        """``uv_px (N, 2)`` frame px as (N, 2) float64 px in the crop ``img``."""
+        return np.asarray(uv_px, np.float64).reshape(-1, 2) - np.array([self.x0, self.y0], np.float64)
 
     def window(self, centre_px: np.ndarray, half: int) -> np.ndarray:
         """The (P, P) window at integer ``centre_px (2,)`` (no interpolation)."""
         cx, cy = int(centre_px[0]) - self.x0, int(centre_px[1]) - self.y0
         return self.img[cy - half:cy + half + 1, cx - half:cx + half + 1]
-
-
-_OFFSETS: dict[int, np.ndarray] = {}
-
-
-def _offsets(half: int) -> np.ndarray:
-    """(P,) float32 pixel offsets ``-half .. half`` (cached)."""
-    if half not in _OFFSETS:
-        _OFFSETS[half] = np.arange(-half, half + 1, dtype=np.float32)
-    return _OFFSETS[half]
 
 
 _DISCS: dict[tuple[int, float], tuple[np.ndarray, ...]] = {}
@@ -85,9 +73,8 @@ def _appearance_masks(half: int, diameter_px: float) -> tuple[np.ndarray, ...]:
         r_out = 0.75 * diameter_px + 1.0
         d = np.arange(-half, half + 1)
         dist = np.hypot(d[None, :], d[:, None]).ravel()
-        _DISCS[key] = (np.flatnonzero(dist <= max(0.45 * r, 0.75)),
-                       np.flatnonzero((dist >= r + 1.0) & (dist <= r + 3.0)),
-                       np.flatnonzero(np.abs(dist - r_out) <= 0.5))
+        _DISCS[key] = tuple(np.flatnonzero(m).astype(np.int64) for m in (
+            dist <= max(0.45 * r, 0.75), (dist >= r + 1.0) & (dist <= r + 3.0), np.abs(dist - r_out) <= 0.5))
     return _DISCS[key]
 
 
@@ -145,28 +132,12 @@ def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None
     value (N,), and ``at_edge (N,)`` (the minimum lies on the search border: motion may exceed it).
     ``cost`` (same shape), when given, chooses among the local minima of ``surface`` the one of least
     cost (see :func:`motion_prior`): the choice always lands on a blob, not on a slope.
-    ``subpixel`` fits a parabola through the minimum and its two neighbours along each axis."""
-    n, s, _ = surface.shape
-    if cost is not None:
-        local = surface <= minimum_filter(surface, size=(1, 3, 3), mode="nearest")
-        cost = np.where(local, cost, np.inf)
-    flat = (surface if cost is None else cost).reshape(n, -1).argmin(axis=1)
-    iv, iu = np.divmod(flat, s)
-    rows = np.arange(n)
-    best = surface[rows, iv, iu]
-    at_edge = (iu == 0) | (iu == s - 1) | (iv == 0) | (iv == s - 1)
-    du = iu.astype(np.float64)
-    dv = iv.astype(np.float64)
-    if subpixel:
-        ok = ~at_edge
-        r, a, b = rows[ok], iv[ok], iu[ok]
-        for axis_val, prev, nxt in ((du, surface[r, a, b - 1], surface[r, a, b + 1]),
-                                    (dv, surface[r, a - 1, b], surface[r, a + 1, b])):
-            denom = prev - 2 * best[ok] + nxt
-            step = np.where(denom > 1e-9, 0.5 * (prev - nxt) / np.maximum(denom, 1e-9), 0.0)
-            axis_val[ok] += np.clip(step, -0.5, 0.5)
-    half = s // 2
-    return np.stack([du - half, dv - half], axis=1), best, at_edge
+    ``subpixel`` fits a parabola through the minimum and its two neighbours along each axis.
+    A surface holding NaN gives a NaN offset and value."""
+    surface = np.ascontiguousarray(surface, np.float32)
+    use = cost is not None
+    c = np.ascontiguousarray(cost, np.float64) if use else np.zeros((1, 1, 1))
+    return kn.surface_minimum(surface, c, use, bool(subpixel))
 
 
 @dataclass
@@ -194,19 +165,15 @@ class TemplateModel:
 
 def template_model(templates: np.ndarray, weights: np.ndarray) -> TemplateModel:
     """Precomputations for :func:`refine_translation` (inverse compositional Gauss-Newton) of
-    ``templates (N, P, P)`` under ``weights (P, P)``; see :class:`TemplateModel`."""
-    n, p, _ = templates.shape
-    w = weights / weights.sum()
-    t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
-    gy, gx = np.gradient(t, axis=(1, 2))
-    g = np.stack([gx, gy], axis=1)
-    h = np.einsum("nipq,njpq,pq->nij", g, g, w)
-    det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
-    det = np.where(np.abs(det) > 1e-12, det, np.inf)
-    hinv = np.stack([np.stack([h[:, 1, 1], -h[:, 0, 1]], -1), np.stack([-h[:, 0, 1], h[:, 0, 0]], -1)], 1)
-    grad_w = (g * w).reshape(n, 2, p * p).astype(np.float32)
-    std = np.sqrt((t**2 * w).sum(axis=(1, 2)))
-    return TemplateModel(t, g, hinv / det[:, None, None], grad_w, std)
+    ``templates (N, P, P)`` under ``weights (P, P)``; see :class:`TemplateModel` (float64; ``hinv``
+    is zero for a template without gradient: it never moves)."""
+    return TemplateModel(*kn.template_model(np.ascontiguousarray(templates, np.float64), _unit(weights)))
+
+
+def _unit(weights: np.ndarray) -> np.ndarray:
+    """``weights (P, P)`` as float64 summing to 1."""
+    w = np.asarray(weights, np.float64)
+    return np.ascontiguousarray(w / w.sum())
 
 
 def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -230,45 +197,14 @@ def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel,
     (N, 2) and the :func:`normalized_residual` (N,).  Each marker stops once its step is below
     ``REFINE_TOL_PX`` (its residual is that of the last patch sampled, a hundredth of a pixel away), or
     after ``iterations``.  A marker whose refinement wanders more than ``max_shift_px`` from the start
-    keeps its start position."""
+    keeps its start position (and gets the residual there).  Compiled: :func:`kernels.refine`."""
     n, p, _ = model.t0.shape
-    half = p // 2
-    w = (weights / weights.sum()).reshape(p * p).astype(np.float32)
-    pos = uv_px.astype(np.float64).copy()
-    res = np.empty(n)
-    live = np.arange(n)  # markers still moving; a converged one keeps its last patch's residual
-    grad, hinv, t0, st = model.grad_w, model.hinv, model.t0.reshape(n, p * p), model.std
-    for it in range(iterations + 1):
-        x = view.sample(pos[live], half).reshape(len(live), p * p)
-        x -= (x @ w)[:, None]
-        sp = np.sqrt((x * x) @ w)
-        if it == iterations:  # out of iterations: the residual where the markers ended
-            res[live] = _ncc_residual(x, sp, t0, st, w)
-            break
-        err = x * (st / np.maximum(sp, 1e-6))[:, None] - t0
-        step = np.matmul(hinv, np.matmul(grad, err[:, :, None]))[:, :, 0]
-        pos[live] -= step
-        still = (np.abs(step) >= REFINE_TOL_PX).any(axis=1)
-        if still.all():
-            continue
-        done = ~still  # a step below the tolerance: the patch before it gives the residual
-        res[live[done]] = _ncc_residual(x[done], sp[done], t0[done], st[done], w)
-        live, grad, hinv, t0, st = live[still], grad[still], hinv[still], t0[still], st[still]
-        if len(live) == 0:
-            break
-    moved = np.hypot(*(pos - uv_px).T)
-    bad = ~(moved <= max_shift_px)
-    if bad.any():  # back to the start: the residual there
-        pos[bad] = uv_px[bad]
-        res[bad] = normalized_residual(view.sample(pos[bad], half), model.t0[bad], weights)
-    return pos, res
-
-
-def _ncc_residual(x: np.ndarray, sp: np.ndarray, t0: np.ndarray, st: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """:func:`normalized_residual` of zero-mean flat patches ``x (N, P*P)`` with weighted standard
-    deviations ``sp (N,)`` against flat zero-mean templates ``t0 (N, P*P)`` of deviations ``st (N,)``."""
-    ncc = ((x * t0) @ w) / np.maximum(sp * st, 1e-9)
-    return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
+    f64 = np.float64
+    pos, res = kn.refine(view.img, view.local(uv_px), np.ascontiguousarray(model.t0, f64).reshape(n, p * p),
+                         np.ascontiguousarray(model.grad_w, f64).reshape(n, 2, p * p),
+                         np.ascontiguousarray(model.hinv, f64), np.ascontiguousarray(model.std, f64),
+                         _unit(weights).reshape(p * p), int(iterations), float(max_shift_px), REFINE_TOL_PX)
+    return pos + np.array([view.x0, view.y0], f64), res
 
 
 def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -278,18 +214,13 @@ def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) ->
       central disc (about 0 where no marker is; robust to a neighbour's edge in the ring);
     - ``dark_ring (N,)``: the fraction of a wider ring (0.75 diameter + 1 px) at least half as dark as
       the centre, relative to that ring's bright end (90th percentile): a marker on skin is an island
-      (~0), on the lip line ~0.2, on the edge of the open mouth or a shadow ~0.5."""
+      (~0), on the lip line ~0.2, on the edge of the open mouth or a shadow ~0.5.
+
+    NaN for a NaN position.  Compiled: :func:`kernels.appearance`."""
     r = diameter_px / 2
     half = int(np.ceil(max(r + 3, 0.75 * diameter_px + 2.0)))
     centre_i, near_i, ring_i = _appearance_masks(half, diameter_px)
-    patch = view.sample(uv_px, half).reshape(len(uv_px), -1)
-    centre = patch[:, centre_i].mean(axis=1)
-    darkness = np.median(patch[:, near_i], axis=1) - centre
-    ring = patch[:, ring_i]
-    kth = int(0.9 * (ring.shape[1] - 1))
-    bright = np.partition(ring, kth, axis=1)[:, kth]
-    depth = np.maximum(bright - centre, 1e-6)
-    return darkness, ((bright[:, None] - ring) >= 0.5 * depth[:, None]).mean(axis=1)
+    return kn.appearance(view.img, view.local(uv_px), half, centre_i, near_i, ring_i)
 
 
 def estimate_diameter(view: FrameView, uv_px: np.ndarray, max_diameter_px: float = 16.0) -> np.ndarray:

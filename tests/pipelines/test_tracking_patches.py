@@ -38,8 +38,7 @@ def test_sample_is_bilinear_interpolation_at_subpixel_positions():
         ax, ay = x - x0, y - y0
         want = ((1 - ay) * ((1 - ax) * f[y0, x0] + ax * f[y0, x0 + 1])
                 + ay * ((1 - ax) * f[y0 + 1, x0] + ax * f[y0 + 1, x0 + 1]))
-        # OpenCV quantizes the sub-pixel position to 1/32 px: at most 255 / 32 grey levels off
-        assert np.abs(got[n] - want).max() < 255 / 32 + 1e-3
+        np.testing.assert_allclose(got[n], want, atol=1e-4)  # true bilinear (pipelines.tracking.kernels)
 
 
 def test_refine_translation_recovers_a_subpixel_shift_and_gives_up_beyond_max_shift():

@@ -1,0 +1,311 @@
+"""Compiled per-marker kernels of the SSD tracker (numba): each is one plain loop over markers and
+pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions).
+
+Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` float32 is a frame crop
+(:class:`~pipelines.tracking.patches.FrameView` ``.img``); positions ``uv (N, 2)`` float64 are
+``(u, v)`` px *in the crop* (pixel centres at integers); a patch of half width ``half`` has
+``P = 2 * half + 1`` pixels a side, stored row-major (row = v).  Weights ``w (P*P,)`` float64 sum to 1.
+
+Sampling is true bilinear interpolation with edge replication (OpenCV ``BORDER_REPLICATE``), in
+float64.  It equals what the tracker used before, ``cv2.remap(..., INTER_LINEAR)`` of the float32 crop
+on float32 maps: OpenCV 5 interpolates float32 images with float maps exactly (no 1/32 px fixed-point
+weights); the two differ by the float32 rounding of the map coordinates, < 2e-3 grey levels.
+
+A NaN position gives a NaN patch and NaN results for that marker.  Compiled on first use and cached
+on disk (``cache=True``): later processes, forked build workers included, load the machine code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _axis(coord, half, size, i0, i1, frac):
+    """Bilinear taps along one axis for the ``P`` samples ``coord + (-half .. half)``: the clamped
+    lower / upper pixel indices ``i0, i1 (P,)`` and the upper tap's weight ``frac (P,)``."""
+    for j in range(2 * half + 1):
+        x = coord + (j - half)
+        lo = np.floor(x)
+        k = int(lo)
+        i0[j] = min(max(k, 0), size - 1)
+        i1[j] = min(max(k + 1, 0), size - 1)
+        frac[j] = x - lo
+
+
+@njit(cache=True)
+def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
+    """Bilinear patch centred on crop position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
+    position is not finite); ``ix0 .. fy`` are (P,) scratch arrays."""
+    p = 2 * half + 1
+    if not (np.isfinite(u) and np.isfinite(v)):
+        out[:] = np.nan
+        return
+    h, w = img.shape
+    _axis(u, half, w, ix0, ix1, fx)
+    _axis(v, half, h, iy0, iy1, fy)
+    k = 0
+    for r in range(p):
+        a, b, ty = iy0[r], iy1[r], fy[r]
+        for c in range(p):
+            tx = fx[c]
+            top = (1.0 - tx) * img[a, ix0[c]] + tx * img[a, ix1[c]]
+            bot = (1.0 - tx) * img[b, ix0[c]] + tx * img[b, ix1[c]]
+            out[k] = (1.0 - ty) * top + ty * bot
+            k += 1
+
+
+@njit(cache=True)
+def sample_patches(img, uv, half):
+    """(N, P, P) float32 bilinear patches centred on crop positions ``uv (N, 2)``."""
+    n, p = uv.shape[0], 2 * half + 1
+    out = np.empty((n, p, p), np.float32)
+    buf = np.empty(p * p)
+    ix0, ix1, iy0, iy1 = (np.empty(p, np.int64), np.empty(p, np.int64), np.empty(p, np.int64),
+                          np.empty(p, np.int64))
+    fx, fy = np.empty(p), np.empty(p)
+    for i in range(n):
+        _sample_into(img, uv[i, 0], uv[i, 1], half, ix0, ix1, fx, iy0, iy1, fy, buf)
+        for k in range(p * p):
+            out[i, k // p, k % p] = buf[k]
+    return out
+
+
+@njit(cache=True)
+def _centre(buf, w):
+    """Subtract the weighted mean from ``buf (P*P,)`` in place; return its weighted std."""
+    m = 0.0
+    for k in range(buf.size):
+        m += w[k] * buf[k]
+    s = 0.0
+    for k in range(buf.size):
+        buf[k] -= m
+        s += w[k] * buf[k] * buf[k]
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def _ncc_residual(x, sp, t0, st, w):
+    """``sqrt(2 (1 - NCC))`` of the zero-mean patch ``x (P*P,)`` (weighted std ``sp``) against the
+    zero-mean template ``t0 (P*P,)`` (weighted std ``st``)."""
+    c = 0.0
+    for k in range(x.size):
+        c += w[k] * x[k] * t0[k]
+    ncc = c / max(sp * st, 1e-9)
+    return np.sqrt(max(2.0 * (1.0 - ncc), 0.0))
+
+
+@njit(cache=True)
+def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
+    """Inverse-compositional Gauss-Newton translation, gain and offset normalized, per marker.
+
+    ``uv (N, 2)`` start (crop px); template model: ``t0 (N, P*P)`` zero-mean templates, ``grad_w
+    (N, 2, P*P)`` gradients times ``w``, ``hinv (N, 2, 2)`` inverse Hessians, ``std (N,)`` weighted
+    stds.  A marker stops when both step components are below ``tol`` px (its residual: the patch
+    before that step) or after ``iterations`` steps (its residual: where it ended).  One that moved
+    more than ``max_shift`` px (or not finite) goes back to its start, with the residual there.
+    Returns positions (N, 2) crop px and residuals (N,)."""
+    n, pp = t0.shape
+    p = int(np.sqrt(pp) + 0.5)
+    half = p // 2
+    pos = np.empty((n, 2))
+    res = np.empty(n)
+    buf = np.empty(pp)
+    ix0, ix1, iy0, iy1 = (np.empty(p, np.int64), np.empty(p, np.int64), np.empty(p, np.int64),
+                          np.empty(p, np.int64))
+    fx, fy = np.empty(p), np.empty(p)
+    for i in range(n):
+        u, v = uv[i, 0], uv[i, 1]
+        st = std[i]
+        r = np.nan
+        for it in range(iterations + 1):
+            _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, buf)
+            sp = _centre(buf, w)
+            if it == iterations:
+                r = _ncc_residual(buf, sp, t0[i], st, w)
+                break
+            gain = st / max(sp, 1e-6)
+            g0 = 0.0
+            g1 = 0.0
+            for k in range(pp):
+                e = buf[k] * gain - t0[i, k]
+                g0 += grad_w[i, 0, k] * e
+                g1 += grad_w[i, 1, k] * e
+            s0 = hinv[i, 0, 0] * g0 + hinv[i, 0, 1] * g1
+            s1 = hinv[i, 1, 0] * g0 + hinv[i, 1, 1] * g1
+            u -= s0
+            v -= s1
+            if abs(s0) < tol and abs(s1) < tol:
+                r = _ncc_residual(buf, sp, t0[i], st, w)
+                break
+        if not np.hypot(u - uv[i, 0], v - uv[i, 1]) <= max_shift:
+            u, v = uv[i, 0], uv[i, 1]
+            _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, buf)
+            sp = _centre(buf, w)
+            st = 0.0
+            for k in range(pp):
+                st += w[k] * t0[i, k] * t0[i, k]
+            r = _ncc_residual(buf, sp, t0[i], np.sqrt(st), w)
+        pos[i, 0], pos[i, 1], res[i] = u, v, r
+    return pos, res
+
+
+@njit(cache=True)
+def template_model(templates, w):
+    """Precomputations of :func:`refine` for ``templates (N, P, P)`` under weights ``w (P, P)``
+    (summing to 1): ``t0 (N, P, P)``, ``grad (N, 2, P, P)`` (d/du, d/dv: ``np.gradient``), ``hinv
+    (N, 2, 2)`` (zero where the Hessian is singular), ``grad_w (N, 2, P*P)``, ``std (N,)``."""
+    n, p = templates.shape[0], templates.shape[1]
+    t0 = np.empty((n, p, p))
+    grad = np.empty((n, 2, p, p))
+    hinv = np.zeros((n, 2, 2))
+    grad_w = np.empty((n, 2, p * p))
+    std = np.empty(n)
+    for i in range(n):
+        m = 0.0
+        for a in range(p):
+            for b in range(p):
+                m += w[a, b] * templates[i, a, b]
+        s = 0.0
+        for a in range(p):
+            for b in range(p):
+                t0[i, a, b] = templates[i, a, b] - m
+                s += w[a, b] * t0[i, a, b] ** 2
+        std[i] = np.sqrt(s)
+        h00 = h01 = h11 = 0.0
+        for a in range(p):
+            for b in range(p):
+                if b == 0:
+                    gx = t0[i, a, 1] - t0[i, a, 0]
+                elif b == p - 1:
+                    gx = t0[i, a, b] - t0[i, a, b - 1]
+                else:
+                    gx = 0.5 * (t0[i, a, b + 1] - t0[i, a, b - 1])
+                if a == 0:
+                    gy = t0[i, 1, b] - t0[i, 0, b]
+                elif a == p - 1:
+                    gy = t0[i, a, b] - t0[i, a - 1, b]
+                else:
+                    gy = 0.5 * (t0[i, a + 1, b] - t0[i, a - 1, b])
+                grad[i, 0, a, b], grad[i, 1, a, b] = gx, gy
+                grad_w[i, 0, a * p + b], grad_w[i, 1, a * p + b] = gx * w[a, b], gy * w[a, b]
+                h00 += w[a, b] * gx * gx
+                h01 += w[a, b] * gx * gy
+                h11 += w[a, b] * gy * gy
+        det = h00 * h11 - h01 * h01
+        if abs(det) > 1e-12:
+            hinv[i, 0, 0], hinv[i, 0, 1] = h11 / det, -h01 / det
+            hinv[i, 1, 0], hinv[i, 1, 1] = -h01 / det, h00 / det
+    return t0, grad, hinv, grad_w, std
+
+
+@njit(cache=True)
+def appearance(img, uv, half, centre_i, near_i, ring_i):
+    """Per marker, from one (P, P) patch: the median of the near ring (flat indices ``near_i``) minus
+    the mean of the centre disc (``centre_i``), and the fraction of the outer ring (``ring_i``) at
+    least half as dark as the centre relative to its 90th-percentile value (``np.partition``'s
+    ``int(0.9 * (R - 1))``-th).  Returns darkness (N,) and dark_ring (N,)."""
+    n, p = uv.shape[0], 2 * half + 1
+    darkness = np.empty(n)
+    dark_ring = np.empty(n)
+    buf = np.empty(p * p)
+    near = np.empty(near_i.size)
+    ring = np.empty(ring_i.size)
+    kth = int(0.9 * (ring_i.size - 1))
+    ix0, ix1, iy0, iy1 = (np.empty(p, np.int64), np.empty(p, np.int64), np.empty(p, np.int64),
+                          np.empty(p, np.int64))
+    fx, fy = np.empty(p), np.empty(p)
+    for i in range(n):
+        _sample_into(img, uv[i, 0], uv[i, 1], half, ix0, ix1, fx, iy0, iy1, fy, buf)
+        centre = 0.0
+        for k in centre_i:
+            centre += buf[k]
+        centre /= centre_i.size
+        for j in range(near_i.size):
+            near[j] = buf[near_i[j]]
+        darkness[i] = np.median(near) - centre
+        for j in range(ring_i.size):
+            ring[j] = buf[ring_i[j]]
+        bright = np.sort(ring)[kth]
+        half_depth = 0.5 * max(bright - centre, 1e-6)
+        count = 0
+        for j in range(ring_i.size):
+            if bright - ring[j] >= half_depth:
+                count += 1
+        dark_ring[i] = count / ring_i.size if np.isfinite(centre) else np.nan
+    return darkness, dark_ring
+
+
+@njit(cache=True)
+def surface_minimum(surface, cost, use_cost, subpixel):
+    """Minimum of each surface (N, S, S): with ``use_cost``, the local minimum of ``surface``
+    (``<=`` its 3 x 3 neighbours, edges replicated) of least ``cost`` (N, S, S); else the global
+    minimum (first in row-major order on ties).  ``subpixel``: a parabola through the minimum and its
+    two neighbours per axis, step clipped to +-0.5, none at the border or for a non-convex fit.
+    Returns offset (N, 2) (du, dv) from the centre, minimum value (N,), at_edge (N,) bool; NaN
+    offset and value (at_edge False) for a surface holding NaN."""
+    n, s = surface.shape[0], surface.shape[1]
+    c = s // 2
+    offset = np.empty((n, 2))
+    best = np.empty(n)
+    at_edge = np.zeros(n, np.bool_)
+    for i in range(n):
+        if not np.isfinite(surface[i]).all():
+            offset[i, 0] = offset[i, 1] = best[i] = np.nan
+            continue
+        bv, bu, bc = -1, -1, np.inf
+        for a in range(s):
+            for b in range(s):
+                val = surface[i, a, b]
+                if use_cost:
+                    local = True
+                    for da in range(max(a - 1, 0), min(a + 2, s)):
+                        for db in range(max(b - 1, 0), min(b + 2, s)):
+                            if surface[i, da, db] < val:
+                                local = False
+                    if not local:
+                        continue
+                    val = cost[i, a, b]
+                if bv < 0 or val < bc:
+                    bv, bu, bc = a, b, val
+        m = np.float64(surface[i, bv, bu])
+        edge = bu == 0 or bu == s - 1 or bv == 0 or bv == s - 1
+        du, dv = np.float64(bu), np.float64(bv)
+        if subpixel and not edge:
+            for axis in range(2):
+                if axis == 0:
+                    prev, nxt = surface[i, bv, bu - 1], surface[i, bv, bu + 1]
+                else:
+                    prev, nxt = surface[i, bv - 1, bu], surface[i, bv + 1, bu]
+                denom = prev - 2.0 * m + nxt
+                step = 0.5 * (prev - nxt) / denom if denom > 1e-9 else 0.0
+                step = min(max(step, -0.5), 0.5)
+                if axis == 0:
+                    du += step
+                else:
+                    dv += step
+        offset[i, 0], offset[i, 1], best[i], at_edge[i] = du - c, dv - c, m, edge
+    return offset, best, at_edge
+
+
+@njit(cache=True)
+def guided_motion(disp, order, allowed, n_guides):
+    """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in each row
+    of ``order (R, K-1)`` / ``allowed (R, K-1)``: motion (R, 2) (0 without guides), counts (R,)."""
+    r_, m = order.shape
+    motion = np.zeros((r_, 2))
+    counts = np.zeros(r_, np.int64)
+    for r in range(r_):
+        for j in range(m):
+            if counts[r] >= n_guides:
+                break
+            g = order[r, j]
+            if allowed[r, j] and np.isfinite(disp[g, 0]) and np.isfinite(disp[g, 1]):
+                motion[r, 0] += disp[g, 0]
+                motion[r, 1] += disp[g, 1]
+                counts[r] += 1
+        if counts[r] > 0:
+            motion[r, 0] /= counts[r]
+            motion[r, 1] /= counts[r]
+    return motion, counts

@@ -1,0 +1,305 @@
+"""The compiled tracker kernels (pipelines.tracking.kernels) against plain numpy / OpenCV references
+(the vectorized implementations they replaced), on random images, on real frames of the sample
+capture, and at the edges: a marker at the crop border, a flat template, NaN positions."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from scipy.ndimage import minimum_filter
+
+from pipelines.tracking import kernels as kn
+from pipelines.tracking import patches as pt
+from pipelines.tracking.guides import guide_order, guided_motion
+from pipelines.video import read_frame
+from tests.conftest import SAMPLE_CAPTURE
+
+h5py = pytest.importorskip("h5py")
+
+
+# --- references -------------------------------------------------------------------------------
+def ref_bilinear(img: np.ndarray, uv: np.ndarray, half: int) -> np.ndarray:
+    """(N, P, P) float64 true bilinear patches with clamped (replicated) edges."""
+    d = np.arange(-half, half + 1)
+    x = uv[:, 0, None, None] + d[None, None, :]
+    y = uv[:, 1, None, None] + d[None, :, None]
+    x, y = np.broadcast_arrays(x, y)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    h, w = img.shape
+    cx = [np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)]
+    cy = [np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)]
+    f = img.astype(np.float64)
+    return ((1 - fy) * ((1 - fx) * f[cy[0], cx[0]] + fx * f[cy[0], cx[1]])
+            + fy * ((1 - fx) * f[cy[1], cx[0]] + fx * f[cy[1], cx[1]]))
+
+
+def ref_remap(img: np.ndarray, uv: np.ndarray, half: int) -> np.ndarray:
+    """The former FrameView.sample: cv2.remap INTER_LINEAR, BORDER_REPLICATE on float32 maps."""
+    n, p = len(uv), 2 * half + 1
+    d = np.arange(-half, half + 1, dtype=np.float32)
+    mx = np.empty((n, p, p), np.float32)
+    my = np.empty((n, p, p), np.float32)
+    mx[:] = (uv[:, 0].astype(np.float32)[:, None] + d)[:, None, :]
+    my[:] = (uv[:, 1].astype(np.float32)[:, None] + d)[:, :, None]
+    out = cv2.remap(img, mx.reshape(n * p, p), my.reshape(n * p, p), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(n, p, p)
+
+
+def ref_model(templates: np.ndarray, weights: np.ndarray):
+    """The former template_model (numpy, float64)."""
+    n, p, _ = templates.shape
+    w = weights / weights.sum()
+    t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
+    gy, gx = np.gradient(t, axis=(1, 2))
+    g = np.stack([gx, gy], axis=1)
+    h = np.einsum("nipq,njpq,pq->nij", g, g, w)
+    det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
+    det = np.where(np.abs(det) > 1e-12, det, np.inf)
+    hinv = np.stack([np.stack([h[:, 1, 1], -h[:, 0, 1]], -1), np.stack([-h[:, 0, 1], h[:, 0, 0]], -1)], 1)
+    return t, g, hinv / det[:, None, None], (g * w).reshape(n, 2, p * p), np.sqrt((t**2 * w).sum(axis=(1, 2)))
+
+
+def ref_residual(x, t0, w):
+    x = x - (x @ w)[:, None]
+    ncc = ((x * t0) @ w) / np.maximum(np.sqrt((x * x) @ w) * np.sqrt((t0 * t0) @ w), 1e-9)
+    return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
+
+
+def ref_refine(img, uv, templates, weights, iterations=4, max_shift=2.0):
+    """The former vectorized refine_translation (with true bilinear sampling), crop px."""
+    t0, _, hinv, grad, st = ref_model(templates, weights)
+    n, p, _ = t0.shape
+    w = (weights / weights.sum()).reshape(p * p)
+    t0 = t0.reshape(n, p * p)
+    pos, res, live = uv.astype(np.float64).copy(), np.empty(n), np.arange(n)
+    for it in range(iterations + 1):
+        x = ref_bilinear(img, pos[live], p // 2).reshape(len(live), p * p)
+        if it == iterations:
+            res[live] = ref_residual(x, t0[live], w)
+            break
+        xc = x - (x @ w)[:, None]
+        err = xc * (st[live] / np.maximum(np.sqrt((xc * xc) @ w), 1e-6))[:, None] - t0[live]
+        step = np.matmul(hinv[live], np.matmul(grad[live], err[:, :, None]))[:, :, 0]
+        pos[live] -= step
+        still = (np.abs(step) >= pt.REFINE_TOL_PX).any(axis=1)
+        res[live[~still]] = ref_residual(x[~still], t0[live[~still]], w)
+        live = live[still]
+        if len(live) == 0:
+            break
+    bad = ~(np.hypot(*(pos - uv).T) <= max_shift)
+    pos[bad] = uv[bad]
+    if bad.any():
+        res[bad] = ref_residual(ref_bilinear(img, uv[bad], p // 2).reshape(-1, p * p), t0[bad], w)
+    return pos, res
+
+
+# --- data ---------------------------------------------------------------------------------------
+def blob_image(centres, size=(120, 160), seed=0) -> np.ndarray:
+    """(H, W) float32 textured skin with a dark Gaussian blob at each of ``centres (N, 2)``."""
+    h, w = size
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    rng = np.random.default_rng(seed)
+    img = 170 + cv2.GaussianBlur(rng.normal(0, 25, (h, w)), (0, 0), 3.0)
+    for u, v in centres:
+        img -= 110 * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 2.5**2))
+    return img.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def real():
+    """Front-view frames 0 and 6 of the sample's first unit (float32) and the truth there."""
+    truth = SAMPLE_CAPTURE / "truth.h5"
+    if not truth.is_file():
+        pytest.skip(f"{truth} not found: run `make sample-videos`")
+    with h5py.File(truth, "r") as h5:
+        unit = sorted(h5["units"])[0]
+        uv, vis = h5[f"units/{unit}/uv_px"][0], h5[f"units/{unit}/visible"][0]
+    path = SAMPLE_CAPTURE / "units" / unit / "front.mp4"
+    keep = vis[0] & vis[6]
+    gray = [read_frame(path, f).astype(np.float32) for f in (0, 6)]
+    return gray, uv[0][keep], uv[6][keep]
+
+
+W11 = pt.gaussian_weights(5, 2.5).astype(np.float64)
+UNIT11 = W11 / W11.sum()
+
+
+# --- sampling -------------------------------------------------------------------------------------
+def test_sampling_matches_true_bilinear_and_cv2_remap_including_the_border():
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0, 255, (50, 70)).astype(np.float32)
+    uv = np.vstack([rng.uniform(-3, 72, (200, 2)), [[0.0, 0.0], [69.0, 49.0], [-0.4, 25.3], [69.7, 3.2]]])
+    got = kn.sample_patches(img, uv, 4)
+    np.testing.assert_allclose(got, ref_bilinear(img, uv, 4), atol=1e-4)
+    # OpenCV 5 interpolates float32 images exactly too; only its float32 map coordinates differ
+    np.testing.assert_allclose(got, ref_remap(img, uv, 4), atol=2e-3)
+
+
+def test_sampling_a_nan_position_gives_a_nan_patch_and_leaves_the_others():
+    img = blob_image([[40, 40]])
+    uv = np.array([[40.2, 39.7], [np.nan, 10.0]])
+    out = kn.sample_patches(img, uv, 3)
+    assert np.isnan(out[1]).all()
+    np.testing.assert_allclose(out[0], ref_bilinear(img, uv[:1], 3)[0], atol=1e-4)
+
+
+# --- template model and Gauss-Newton ------------------------------------------------------------
+def test_template_model_matches_numpy():
+    rng = np.random.default_rng(4)
+    tmpl = rng.uniform(0, 255, (20, 11, 11))
+    got = kn.template_model(tmpl, UNIT11)
+    for g, r in zip(got, ref_model(tmpl, W11)):
+        np.testing.assert_allclose(g, r, rtol=1e-9, atol=1e-9)
+
+
+def test_flat_template_has_no_gradient_and_never_moves():
+    tmpl = np.full((1, 11, 11), 120.0)
+    t0, grad, hinv, grad_w, std = kn.template_model(tmpl, UNIT11)
+    assert not hinv.any() and np.abs(grad).max() < 1e-9 and std[0] < 1e-9
+    img = blob_image([[60, 60]])
+    start = np.array([[58.3, 61.1]])
+    w = UNIT11.ravel()
+    pos, res = kn.refine(img, start, t0.reshape(1, -1), grad_w, hinv, std, w, 4, 2.0, pt.REFINE_TOL_PX)
+    np.testing.assert_array_equal(pos, start)
+    assert res[0] == pytest.approx(np.sqrt(2.0))  # zero correlation with a flat template
+
+
+def run_refine(img, start, templates, iterations=4, max_shift=2.0):
+    t0, _, hinv, grad_w, std = kn.template_model(templates.astype(np.float64), UNIT11)
+    w = UNIT11.ravel()
+    return kn.refine(img, start, t0.reshape(len(t0), -1), grad_w, hinv, std, w, iterations, max_shift,
+                     pt.REFINE_TOL_PX)
+
+
+def test_refine_matches_the_vectorized_reference_on_random_blobs():
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(12, 108, (30, 2)) * [1.3, 1.0]
+    seed_img = blob_image(truth, seed=1)
+    templates = ref_bilinear(seed_img, truth, 5)
+    moved = blob_image(truth + rng.uniform(-0.8, 0.8, truth.shape), seed=1)
+    start = truth + rng.uniform(-1.5, 1.5, truth.shape)  # some wander beyond max_shift: back to start
+    for it, shift in ((4, 2.0), (2, 0.7)):
+        pos, res = run_refine(moved, start, templates, it, shift)
+        want_pos, want_res = ref_refine(moved, start, templates, W11, it, shift)
+        np.testing.assert_allclose(pos, want_pos, atol=1e-4)
+        np.testing.assert_allclose(res, want_res, atol=1e-5)
+    assert (pos == start).all(axis=1).any() and not (pos == start).all(axis=1).all()
+
+
+def test_refine_at_the_crop_border_matches_the_reference_with_replicated_edges():
+    img = blob_image([[3.0, 60.0], [156.5, 117.0]])
+    truth = np.array([[3.0, 60.0], [156.5, 117.0]])
+    templates = ref_bilinear(blob_image(truth + 0.3), truth, 5)
+    pos, res = run_refine(img, truth, templates)
+    want_pos, want_res = ref_refine(img, truth, templates, W11)
+    np.testing.assert_allclose(pos, want_pos, atol=1e-4)
+    np.testing.assert_allclose(res, want_res, atol=1e-5)
+
+
+def test_refine_on_real_frames_matches_the_reference_and_finds_the_markers(real):
+    (g0, g6), uv0, uv6 = real
+    templates = ref_bilinear(g0, uv0, 5)
+    start = uv6 + np.random.default_rng(6).uniform(-0.6, 0.6, uv6.shape)
+    pos, res = run_refine(g6, start, templates)
+    want_pos, want_res = ref_refine(g6, start, templates, W11)
+    np.testing.assert_allclose(pos, want_pos, atol=1e-4)
+    np.testing.assert_allclose(res, want_res, atol=1e-5)
+    assert np.median(np.hypot(*(pos - uv6).T)) < 0.2
+
+
+def test_refine_with_a_nan_start_gives_nan_and_leaves_the_others():
+    img = blob_image([[60, 60]])
+    templates = ref_bilinear(img, np.array([[60.0, 60.0]] * 2), 5)
+    pos, res = run_refine(img, np.array([[60.4, 59.8], [np.nan, np.nan]]), templates)
+    assert np.isnan(pos[1]).all() and np.isnan(res[1])
+    assert np.abs(pos[0] - 60).max() < 0.02 and res[0] < 0.01
+
+
+# --- appearance, surface minimum, guides ----------------------------------------------------------
+def test_appearance_matches_numpy_on_real_and_random_positions(real):
+    (g0, _), uv0, _ = real
+    view = pt.FrameView(g0.astype(np.uint8), uv0, 30)
+    uv = np.vstack([uv0, uv0 + 3.7])
+    diameter = 6.0
+    half = int(np.ceil(max(diameter / 2 + 3, 0.75 * diameter + 2.0)))
+    centre_i, near_i, ring_i = pt._appearance_masks(half, diameter)
+    patch = ref_bilinear(view.img, view.local(uv), half).reshape(len(uv), -1)
+    centre = patch[:, centre_i].mean(axis=1)
+    darkness = np.median(patch[:, near_i], axis=1) - centre
+    ring = patch[:, ring_i]
+    kth = int(0.9 * (ring.shape[1] - 1))
+    bright = np.partition(ring, kth, axis=1)[:, kth]
+    frac = ((bright[:, None] - ring) >= 0.5 * np.maximum(bright - centre, 1e-6)[:, None]).mean(axis=1)
+    got_d, got_f = pt.marker_appearance(view, uv, diameter)
+    np.testing.assert_allclose(got_d, darkness, atol=1e-4)
+    np.testing.assert_allclose(got_f, frac, atol=1e-12)
+    assert np.median(got_d[:len(uv0)]) > 30 > np.median(got_d[len(uv0):])  # on markers vs beside
+    d, f = pt.marker_appearance(view, np.array([[np.nan, 1.0]]), diameter)
+    assert np.isnan(d).all() and np.isnan(f).all()
+
+
+def ref_surface_minimum(surface, subpixel, cost):
+    """The former numpy surface_minimum."""
+    n, s, _ = surface.shape
+    if cost is not None:
+        local = surface <= minimum_filter(surface, size=(1, 3, 3), mode="nearest")
+        cost = np.where(local, cost, np.inf)
+    iv, iu = np.divmod((surface if cost is None else cost).reshape(n, -1).argmin(axis=1), s)
+    rows = np.arange(n)
+    best = surface[rows, iv, iu].astype(np.float64)
+    at_edge = (iu == 0) | (iu == s - 1) | (iv == 0) | (iv == s - 1)
+    du, dv = iu.astype(np.float64), iv.astype(np.float64)
+    if subpixel:
+        ok = ~at_edge
+        r, a, b = rows[ok], iv[ok], iu[ok]
+        for val, prev, nxt in ((du, surface[r, a, b - 1], surface[r, a, b + 1]),
+                               (dv, surface[r, a - 1, b], surface[r, a + 1, b])):
+            denom = prev.astype(np.float64) - 2 * best[ok] + nxt
+            step = np.where(denom > 1e-9, 0.5 * (prev - nxt) / np.maximum(denom, 1e-9), 0.0)
+            val[ok] += np.clip(step, -0.5, 0.5)
+    return np.stack([du - s // 2, dv - s // 2], axis=1), best, at_edge
+
+
+def test_surface_minimum_matches_numpy_with_and_without_the_cost():
+    rng = np.random.default_rng(7)
+    d = np.arange(-8, 9)
+    bowl = (d[None, :] - rng.uniform(-9, 9, (300, 1, 1))) ** 2 + (d[:, None] - rng.uniform(-9, 9, (300, 1, 1))) ** 2
+    surface = (bowl + rng.normal(0, 3, bowl.shape)).astype(np.float32)  # many local minima
+    cost = surface / 50.0 + (d[None, :] ** 2 + d[:, None] ** 2)[None] / 16.0
+    for c in (None, cost):
+        for sub in (False, True):
+            got = pt.surface_minimum(surface, sub, c)
+            for g, r in zip(got, ref_surface_minimum(surface, sub, c)):
+                np.testing.assert_allclose(g, r, atol=1e-5)
+    assert pt.surface_minimum(surface, True, cost)[2].any()  # some minima on the border
+
+
+def test_surface_minimum_of_a_surface_holding_nan_is_nan():
+    surface = np.ones((2, 5, 5), np.float32)
+    surface[1, 2, 2] = 0.0
+    surface[0, 1, 3] = np.nan
+    offset, best, _ = pt.surface_minimum(surface, True, surface.astype(np.float64))
+    assert np.isnan(offset[0]).all() and np.isnan(best[0])
+    np.testing.assert_array_equal(offset[1], [0.0, 0.0])
+
+
+def test_guided_motion_matches_numpy():
+    rng = np.random.default_rng(9)
+    seed = rng.uniform(0, 100, (30, 2))
+    groups = rng.integers(0, 3, 30)
+    order, allowed = guide_order(seed, groups)
+    disp = rng.normal(0, 2, (30, 2))
+    disp[rng.random(30) < 0.3] = np.nan
+    nb = disp[order]
+    valid = allowed & np.isfinite(nb).all(axis=-1)
+    use = valid & (np.cumsum(valid, axis=1) <= 4)
+    counts = use.sum(axis=1)
+    want = np.where(use[..., None], nb, 0.0).sum(axis=1) / np.maximum(counts, 1)[:, None]
+    got, got_counts = guided_motion(disp, order, allowed)
+    np.testing.assert_array_equal(got_counts, counts)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    rows = np.array([3, 7])
+    np.testing.assert_allclose(guided_motion(disp, order[rows], allowed[rows])[0], want[rows], atol=1e-12)
