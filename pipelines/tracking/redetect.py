@@ -27,8 +27,12 @@ from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, det
 
 #: A detection farther than this many marker diameters from the prediction is not the marker (ours).
 REDETECT_GATE_FRACTION = 0.4
-#: A detection within this many diameters of a seen track is that track's blob (ours).
-CLAIMED_FRACTION = 1.0
+#: A detection within this many diameters of a seen track is that track's blob (ours: a track sits
+#: within 0.6 diameter of its blob's centre, ``identity.SAME_BLOB_FRACTION``; at one diameter an
+#: inner-upper-lip disc seen edge-on 4.6-5.2 px from its neighbour's track (the run's diameter 6.8 px)
+#: was never found: seed 32, left view, 8 of 8 units.  0.7 cut the NaN share of seven captures from
+#: 0.5-1.6 % to 0.16-0.91 % with no swap).
+CLAIMED_FRACTION = 0.7
 #: Nearer to its own prediction than this times any other lost marker's prediction (ours).
 OWNERSHIP = 0.5
 #: The second-nearest detection must be at least this many times farther than the nearest (ours).

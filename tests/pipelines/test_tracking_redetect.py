@@ -10,12 +10,12 @@ from pipelines.tracking.redetect import redetect
 DIAMETER_PX = 6.0
 
 
-def frame(centres: list[tuple[float, float]], size=(200, 160)) -> np.ndarray:
+def frame(centres: list[tuple[float, float]], size=(200, 160), diameter_px: float = DIAMETER_PX) -> np.ndarray:
     """A light frame with dark discs drawn at sub-pixel ``centres`` (u, v), slightly blurred."""
     shift = 4  # cv2 fixed point: 1/16 px
     img = np.full((size[1], size[0]), 190, np.uint8)
     for u, v in centres:
-        cv2.circle(img, (round(u * 16), round(v * 16)), round(DIAMETER_PX / 2 * 16), 40, -1, cv2.LINE_AA, shift)
+        cv2.circle(img, (round(u * 16), round(v * 16)), round(diameter_px / 2 * 16), 40, -1, cv2.LINE_AA, shift)
     return cv2.GaussianBlur(img, (0, 0), 0.8)
 
 
@@ -29,6 +29,14 @@ def test_a_blob_a_seen_track_holds_is_not_taken():
     gray = frame([(60.0, 70.0)])
     uv = redetect(gray, np.array([[61.0, 70.0]]), np.array([[60.2, 70.1]]), DIAMETER_PX)
     assert np.isnan(uv).all()
+
+
+def test_a_small_disc_next_to_a_seen_track_is_its_own_blob():
+    # an inner-lip disc seen edge-on (4.5 px) 6 px from its neighbour's track, in a run whose markers
+    # measure 6 px: not farther than one diameter, yet not the neighbour's blob (seed 32, unit ke, left)
+    gray = frame([(60.0, 70.0), (66.0, 70.0)], diameter_px=4.5)
+    uv = redetect(gray, np.array([[59.0, 70.5]]), np.array([[65.9, 70.0]]), DIAMETER_PX)
+    assert np.linalg.norm(uv[0] - [60.0, 70.0]) < 0.3
 
 
 def test_a_blob_far_from_the_prediction_is_not_taken():
