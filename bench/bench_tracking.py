@@ -13,6 +13,10 @@ On a capture folder SSD production runs twice: without guide groups, and with th
 the build passes (:func:`pipelines.tracking.guides.lip_guide_groups` of the layout's marker names, as
 ``pipelines.take_steps.track_take`` does), so the second row measures what the build runs.  The load
 average (/proc/loadavg) is printed beside the figures: the machine is shared.
+
+Every timed run starts with :func:`pipelines.video.clear_probe_cache`: a tracking run probes its
+video (frame count, size), and a probe remembered from the previous repeat would make the figure
+better than tracking a video the first time.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from pipelines.tracking import LKTracker, SSDTracker  # noqa: E402
 from pipelines.tracking.guides import lip_guide_groups  # noqa: E402
-from pipelines.video import iter_frames  # noqa: E402
+from pipelines.video import clear_probe_cache, iter_frames  # noqa: E402
 
 #: name -> (tracker factory, pass the lip guide groups when the marker names are known).
 TRACKERS = {
@@ -92,6 +96,7 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[st
             start = np.where(visible[0, :, None], truth[0], np.nan)
             best = np.inf
             for _ in range(REPEATS):
+                clear_probe_cache()  # honest: the video is probed in every timed run
                 t0 = time.perf_counter()
                 track = tracker.track(path, start, guide_groups=groups if guided else None)
                 best = min(best, time.perf_counter() - t0)

@@ -3,12 +3,20 @@
 Every problem with a video file (missing, unreadable, empty, a frame that will
 not decode) raises :class:`db.errors.InputError` naming the file and saying
 what to do.
+
+:func:`probe_video` remembers what it found per file version (resolved path, size, modification
+time in ns): a build probes every video when it loads the capture, and again for every tracking
+run of it (a forward run and its backward fills), and a probe costs an open and the first frame's
+decode (~6 ms at 640x480).  A file changed since is probed again.  Only the :class:`VideoInfo`
+records are kept, never an open capture: an OpenCV capture inherited across ``fork`` hung the
+build's workers (tests/pipelines/test_video.py).  :func:`clear_probe_cache` forgets them (the
+tracking benchmark clears it before every timed run).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -36,9 +44,41 @@ def _open(path: Path) -> cv2.VideoCapture:
     return cap
 
 
+#: Probes remembered at most (a capture folder holds a few hundred videos; beyond this all are forgotten).
+PROBE_CACHE_SIZE = 4096
+#: (resolved path, size in bytes, modification time ns) -> the probe of that file version.
+_probes: dict[tuple[str, int, int], VideoInfo] = {}
+
+
+def clear_probe_cache() -> None:
+    """Forget every remembered probe (:func:`probe_video` opens the files again)."""
+    _probes.clear()
+
+
+def _version(path: Path) -> tuple[str, int, int]:
+    """What identifies one version of a video file; InputError when it is missing."""
+    if not path.is_file():
+        raise InputError(f"video {path} is missing: record it again or remove the folder")
+    st = path.stat()
+    return str(path.resolve()), int(st.st_size), int(st.st_mtime_ns)
+
+
 def probe_video(path: str | Path) -> VideoInfo:
-    """Frame count, frame rate and size of a video, checking that it decodes."""
+    """Frame count, frame rate and size of a video, checking that it decodes.  Remembered per file
+    version (see the module docstring); ``VideoInfo.path`` is the path as given."""
     path = Path(path)
+    key = _version(path)
+    info = _probes.get(key)
+    if info is None:
+        info = _probe(path)
+        if len(_probes) >= PROBE_CACHE_SIZE:
+            _probes.clear()
+        _probes[key] = info
+    return info if info.path == path else replace(info, path=path)
+
+
+def _probe(path: Path) -> VideoInfo:
+    """:func:`probe_video` without the memory: opens the file."""
     cap = _open(path)
     try:
         fps = float(cap.get(cv2.CAP_PROP_FPS))

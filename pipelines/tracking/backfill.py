@@ -6,10 +6,17 @@ lip line joins it), so the forward run only finds it once the lips part (:class:
 <pipelines.tracking.SSDTracker>`'s ``expected_uv_px``); a disc lost for a few frames as the lips move
 is found again the same way.  From that frame on its look is known, and frame-to-frame matching can
 follow it back through the gap, where the forward run had nothing to match.  :func:`backfill` runs
-the tracker backward from each frame that ends a gap, seeded with every marker the forward run saw
-there (the others guide and compete, as forward), and takes the backward positions only
+the tracker backward from the frame that ends the latest gap, seeded with every marker the forward run
+saw there (the others guide and compete, as forward).  That run also fills an earlier gap whose end
+lies within the run's reach and whose marker the forward run saw on every frame from that end up to
+the run's start (the run follows it back over those frames first), reaching further back for it; the
+gaps left get their own runs, latest first.  Taking a gap lengthens a run by fewer frames than the
+gap's own run would take.  On the sample capture's build this makes 107 backward runs over 1007
+frames where one run per frame ending a gap made 228 over 1783 (1.7 times the 1062 forward frames;
+most gaps reach back to the first frame: inner-lip discs found as the lips part).  The positions are
+taken only
 
-- for the markers whose gap that frame ends, only inside the gap;
+- for the markers whose gaps the run fills, only inside those gaps;
 - where the position is a measurement of the backward run (seed, tracked, re-acquired);
 - where no other marker's forward track lies within ``SAME_BLOB_FRACTION`` of a diameter (two tracks
   never sit on one blob).
@@ -56,14 +63,17 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np
                   dict(forward.settings))
     diameter = float(forward.settings.get("marker_diameter_px") or TYPICAL_DIAMETER_PX)
     others = np.where(forward.seen[..., None], forward.uv_px, np.nan)  # (F, K, 2) forward measurements
-    for end in sorted({g[2] for g in found}):  # one backward run per frame that ends a gap
-        mine = [(k, a) for k, a, b in found if b == end]
-        seed = np.where(forward.seen[end][:, None], forward.uv_px[end], np.nan)
-        stop = min(a for _, a in mine)
+    seen = forward.seen
+    todo = sorted(found, key=lambda g: -g[2])  # latest gap end first
+    while todo:
+        mine, todo = _one_run(todo, seen)
+        end = mine[0][2]
+        seed = np.where(seen[end][:, None], forward.uv_px[end], np.nan)
+        stop = min(a for _, a, _ in mine)
         back = tracker.track(video_path, seed, start_frame=forward.first_frame + end, direction=-1,
                              stop_frame=forward.first_frame + stop - 1, guide_groups=guide_groups)
-        for k, a in mine:
-            rows = np.arange(a, end)
+        for k, a, b in mine:
+            rows = np.arange(a, b)
             rows = rows[back.seen[rows - stop, k]]
             if not len(rows):
                 continue
@@ -75,3 +85,23 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np
             out.confidence[rows, k] = back.confidence[rows - stop, k]
             out.status[rows, k] = back.status[rows - stop, k]
     return out
+
+
+def _one_run(todo: list[tuple[int, int, int]], seen: np.ndarray) -> tuple[list, list]:
+    """The gaps one backward run fills, and the gaps left.  ``todo`` ``(marker, first row, end row)``
+    latest end first; ``seen (F, K)``.  The run starts where the first gap ends and fills the gaps
+    ending there; it also fills an earlier gap whose marker the forward run saw on every row from the
+    gap's end to the run's start, when that end lies inside the run's reach (so the run gets no longer
+    than the gap's own run would have been)."""
+    end = todo[0][2]
+    mine = [g for g in todo if g[2] == end]
+    rest = [g for g in todo if g[2] != end]
+    stop = min(a for _, a, _ in mine)
+    grown = True
+    while grown:
+        take = [g for g in rest if g[2] >= stop and seen[g[2]:end + 1, g[0]].all()]
+        grown = bool(take)
+        mine += take
+        rest = [g for g in rest if g not in take]
+        stop = min(a for _, a, _ in mine)
+    return mine, rest

@@ -54,14 +54,17 @@ CANDIDATE_REACH_PX = (0.5 + SAME_BLOB_FRACTION) * DEFAULT_MAX_DIAMETER_PX + 1.5
 
 
 def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diameter_px: float,
-             box_margin_px: float = BOX_MARGIN_PX) -> np.ndarray:
+             box_margin_px: float = BOX_MARGIN_PX, rivals_px: np.ndarray | None = None) -> np.ndarray:
     """Lost markers found again as detections.
 
-    ``gray (H, W) uint8`` the frame; ``guess_px (L, 2)`` the lost markers' predicted positions
-    (NaN = no prediction); ``seen_px (M, 2)`` the positions of the tracks seen in this frame;
-    ``diameter_px`` the markers' diameter; ``box_margin_px`` how far the detector's box reaches
-    beyond the predictions.  Returns ``uv_px (L, 2)``: the detection's sub-pixel
-    centre, NaN where no detection is clearly the marker's."""
+    ``gray (H, W) uint8`` the frame; ``guess_px (L, 2)`` the predicted positions of the lost markers
+    looked for (NaN = no prediction); ``seen_px (M, 2)`` the positions of the tracks seen in this
+    frame; ``diameter_px`` the markers' diameter; ``box_margin_px`` how far the detector's box
+    reaches beyond the predictions; ``rivals_px (R, 2)`` the predictions of other lost markers not
+    looked for in this frame (NaN ignored): they are not searched, but a blob nearer to one of them
+    is not clearly a looked-for marker's (the ownership test), as if they were looked for.  Returns
+    ``uv_px (L, 2)``: the detection's sub-pixel centre, NaN where no detection is clearly the
+    marker's."""
     guess = np.asarray(guess_px, float).reshape(-1, 2)
     out = np.full_like(guess, np.nan)
     ok = np.isfinite(guess).all(axis=1)
@@ -86,6 +89,10 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
     to_blob = d[:, nearest]  # (L, L): every lost marker's distance to each one's nearest blob
     np.fill_diagonal(to_blob, np.inf)
     rival = to_blob.min(axis=0)  # nearest other lost marker to my blob
+    rivals = np.zeros((0, 2)) if rivals_px is None else np.asarray(rivals_px, float).reshape(-1, 2)
+    rivals = rivals[np.isfinite(rivals).all(axis=1)]
+    if len(rivals):  # ... counting the lost markers not looked for in this frame
+        rival = np.minimum(rival, np.linalg.norm(rivals[:, None] - det[nearest][None], axis=-1).min(axis=0))
     good = (d1 <= REDETECT_GATE_FRACTION * diameter_px) & (d2 >= UNIQUE_RATIO * d1) & (d1 < OWNERSHIP * rival)
     taken: set[int] = set()
     for k in np.flatnonzero(good)[np.argsort(d1[good])]:

@@ -39,6 +39,17 @@ REDETECT_CONFIDENCE = 0.5
 #: unseen, then every REACQUIRE_EVERY frames (a long-hidden marker costs little).
 REACQUIRE_EVERY_FRAME_FOR = 4
 REACQUIRE_EVERY = 3
+#: Re-detection (the detector run around the lost markers, ~3 ms a frame) looks for a marker every
+#: frame for its first REDETECT_EVERY_FRAME_FOR unseen frames, then on every REDETECT_EVERY-th frame
+#: of the run (one phase for all markers, so the frames between cost nothing).  On the sample's build
+#: 2 of 3 look-ups were of markers unseen longer (an inner-lip disc hidden while the lips are closed,
+#: an expected marker not showing yet), found 1 time in 35.  A marker found up to REDETECT_EVERY - 1
+#: frames late is filled back by the build's backward fill (:mod:`pipelines.tracking.backfill`).
+#: Measured (docs/tracking.md): 2 and 3 both leave the build's NaN share and 3D error as they were
+#: or better; 3 is ~5 % faster still but reports a marker that shows on frame 10 two frames late
+#: without the fill, which tests/pipelines/test_tracking_ssd.py holds against (ours).
+REDETECT_EVERY_FRAME_FOR = 4
+REDETECT_EVERY = 2
 #: Fast path: a marker whose anchor template aligns at the prediction within QUICK_MAX_SHIFT_PX and
 #: with a residual of at most QUICK_MAX_RESIDUAL skips the block search (most markers, most frames).
 QUICK_MAX_SHIFT_PX = 2.0

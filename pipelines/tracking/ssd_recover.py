@@ -25,6 +25,8 @@ from pipelines.tracking.ssd_params import (
     RECENTRE_MAX_SHIFT_PX,
     RECENTRE_RING_PX,
     REDETECT_CONFIDENCE,
+    REDETECT_EVERY,
+    REDETECT_EVERY_FRAME_FOR,
     RING_SLACK,
     match_confidence,
     ring_limit,
@@ -83,16 +85,21 @@ def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, 
                   status: np.ndarray, conf: np.ndarray) -> None:
     """Lost markers no template matches any more, and expected markers never seen yet, found (again)
     as detections near their prediction (:func:`pipelines.tracking.redetect.redetect`); the blob's
-    look becomes the marker's new anchor."""
+    look becomes the marker's new anchor.  A marker is looked for every frame for its first
+    ``REDETECT_EVERY_FRAME_FOR`` unseen frames, then on every ``REDETECT_EVERY``-th step of the run;
+    the lost markers not looked for still count as rivals for a blob."""
     seen = np.isfinite(new_uv).all(axis=1)
     lost = run.wanted & ~seen
     if not lost.any():
         return
-    lost = np.flatnonzero(lost & view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), run.half + run.search_half))
-    if len(lost) == 0:
+    lost &= view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), run.half + run.search_half)
+    due = lost & ((run.unseen_for <= REDETECT_EVERY_FRAME_FOR) | (run.steps % REDETECT_EVERY == 0))
+    if not due.any():
         return
+    rivals = guess[lost & ~due]
+    lost = np.flatnonzero(due)
     margin = LIP_BOX_MARGIN_PX if run.on_a_lip.any() else BOX_MARGIN_PX  # see redetect.py
-    found = redetect(gray, guess[lost], new_uv[seen], run.diameter, margin)
+    found = redetect(gray, guess[lost], new_uv[seen], run.diameter, margin, rivals)
     hit = np.isfinite(found).all(axis=1)
     if not hit.any():
         return

@@ -91,6 +91,7 @@ class Run:
         self.vel = np.zeros((k, 2))
         self.coast_vel = np.zeros((k, 2))  # an unseen marker's own (damped) velocity
         self.unseen_for = np.zeros(k, int)  # frames since last seen
+        self.steps = 0  # frames tracked after the start frame (the phase of periodic look-ups)
         self.lost_in_conflict = np.zeros(k, bool)
         start = self.uv.copy()
         if expected is not None:
@@ -128,6 +129,7 @@ class Run:
     def step(self, gray: np.ndarray) -> None:
         """Track one more frame ``gray (H, W) uint8``: updates ``uv``, ``status``, ``conf``."""
         o = self.o
+        self.steps += 1
         old_uv, old_seen = self.uv.copy(), self._seen()
         act = np.flatnonzero(old_seen)
         if o["predict"]:

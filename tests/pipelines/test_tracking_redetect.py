@@ -64,3 +64,55 @@ def test_nothing_lost_or_no_blob_gives_nan():
     assert redetect(gray, np.array([[60.0, 70.0]]), np.zeros((0, 2)), DIAMETER_PX).shape == (1, 2)
     assert np.isnan(redetect(gray, np.array([[60.0, 70.0]]), np.zeros((0, 2)), DIAMETER_PX)).all()
     assert redetect(gray, np.zeros((0, 2)), np.zeros((0, 2)), DIAMETER_PX).shape == (0, 2)
+
+
+def test_a_blob_nearer_a_rival_not_looked_for_is_not_taken():
+    """A lost marker not looked for in this frame still competes for the blob (the ownership test)."""
+    gray = frame([(60.0, 70.0)])
+    guess = np.array([[59.0, 70.0]])
+    assert np.linalg.norm(redetect(gray, guess, np.zeros((0, 2)), DIAMETER_PX)[0] - [60.0, 70.0]) < 0.3
+    rival = np.array([[61.5, 70.0], [np.nan, np.nan]])
+    assert np.isnan(redetect(gray, guess, np.zeros((0, 2)), DIAMETER_PX, rivals_px=rival)).all()
+    far = np.array([[90.0, 70.0]])  # a rival far away changes nothing
+    uv = redetect(gray, guess, np.zeros((0, 2)), DIAMETER_PX, rivals_px=far)
+    assert np.linalg.norm(uv[0] - [60.0, 70.0]) < 0.3
+
+
+def test_a_long_lost_marker_is_looked_for_on_every_few_frames_only(tmp_path, monkeypatch):
+    """Marker 0 is expected but hidden on every frame: the detector looks for it on each of its first
+    REDETECT_EVERY_FRAME_FOR unseen frames, then on every REDETECT_EVERY-th step; marker 1 seen
+    throughout is never looked for."""
+    from pipelines.tracking import SSDTracker, ssd_recover
+    from pipelines.tracking.ssd_params import REDETECT_EVERY, REDETECT_EVERY_FRAME_FOR
+    from tests.pipelines.blobvideo import occlusion_scene, write_blob_video
+
+    scene = occlusion_scene(frames=16, hidden=(0, 16))
+    path = write_blob_video(tmp_path / "hidden.mp4", scene, noise_std=2.0)
+    start = scene.uv_px[0].copy()
+    start[0] = np.nan
+    expected = np.full_like(start, np.nan)
+    expected[0] = scene.uv_px[0, 0]
+    looked: list[int] = []
+    real = ssd_recover.redetect
+
+    def spy(gray, guess, *args, **kwargs):
+        looked.append(len(guess))
+        return real(gray, guess, *args, **kwargs)
+
+    monkeypatch.setattr(ssd_recover, "redetect", spy)
+    steps: list[int] = []
+    real_lost = ssd_recover.redetect_lost
+
+    def count(run, *args):
+        before = len(looked)
+        real_lost(run, *args)
+        if len(looked) > before:
+            steps.append(run.steps)
+
+    import pipelines.tracking.ssd_run as ssd_run
+
+    monkeypatch.setattr(ssd_run, "redetect_lost", count)
+    track = SSDTracker().track(path, start, expected_uv_px=expected)
+    assert np.isnan(track.uv_px[:, 0]).all() and np.isfinite(track.uv_px[:, 1:]).all()
+    want = [s for s in range(1, 16) if s <= REDETECT_EVERY_FRAME_FOR or s % REDETECT_EVERY == 0]
+    assert steps == want and set(looked) == {1}
