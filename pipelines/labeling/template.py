@@ -61,7 +61,10 @@ FILLED_GATE_FRACTION = 0.8
 #: Second chance for a measured marker with no detection in its gate (the template is off where pass
 #: 1 named a wrong blob in most units: ``lip_outer_upper_l4``, the outer lip corners, 3-4 px): its
 #: nearest blob within FILLED_GATE_FRACTION of the spacing (at most GATE_MAX_PX), when no marker took
-#: it, no other projection is nearer to it, and the next blob is SECOND_CHANCE_RATIO times farther.
+#: it, no other projection is nearer to it, and the next blob no marker took is SECOND_CHANCE_RATIO
+#: times farther (a named neighbour's blob is no rival: on seed 71 lip_outer_upper_l4's template was
+#: 4 px off in the front view, its neighbour's named blob 1.34x farther, and the marker never named
+#: there; counting free blobs only, that capture's NaN fell from 1.87 % to 0.35 %).
 SECOND_CHANCE_RATIO = 1.5
 #: Robust pose: trimmed re-fits, keeping markers within max(POSE_TRIM_MIN_MM, POSE_TRIM_SPREAD x median).
 POSE_TRIM_MIN_MM = 1.0
@@ -149,7 +152,9 @@ def _assign_view(proj: np.ndarray, uv: np.ndarray, filled: np.ndarray) -> tuple[
         owner = np.flatnonzero(fin)[cKDTree(proj[fin]).query(uv, k=1)[1]]  # (M,) nearest projected marker
         wide = np.minimum(FILLED_GATE_FRACTION * spacing, GATE_MAX_PX)
         again = first & (pick < 0) & ~ambiguous & free[j[:, 0]] & (owner[j[:, 0]] == np.arange(k))
-        again &= (d[:, 0] <= wide) & (d[:, 1] >= SECOND_CHANCE_RATIO * d[:, 0])
+        # the next blob counts only when no marker took it (a named neighbour's blob is no rival)
+        next_free = _next_free_distance(uv, free, proj, j[:, 0])
+        again &= (d[:, 0] <= wide) & (next_free >= SECOND_CHANCE_RATIO * d[:, 0])
         pick[again] = j[again, 0]
         gate[again] = wide[again]
     rest = fin & filled
@@ -163,6 +168,18 @@ def _assign_view(proj: np.ndarray, uv: np.ndarray, filled: np.ndarray) -> tuple[
                 got[d[:, 1] < VIEW_RATIO * d[:, 0]] = -1
             pick[np.flatnonzero(rest)] = got
     return pick, gate
+
+
+def _next_free_distance(uv: np.ndarray, free: np.ndarray, proj: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+    """(K,) px from each projection ``proj (K, 2)`` to the nearest detection of ``uv (M, 2)`` that is
+    ``free (M,)`` and not its ``nearest (K,)`` one (inf when there is none; NaN projections: inf)."""
+    others = np.flatnonzero(free)
+    out = np.full(len(proj), np.inf)
+    if len(others) == 0:
+        return out
+    d = np.linalg.norm(np.nan_to_num(proj, nan=-1e6)[:, None] - uv[others][None], axis=-1)
+    d[others[None, :] == nearest[:, None]] = np.inf
+    return d.min(axis=1)
 
 
 def relabel_markers(detections: dict[str, Detections], cameras: CameraSet, layout: Layout,

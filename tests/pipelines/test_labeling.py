@@ -201,3 +201,17 @@ def test_speaker_template_is_the_median_and_fills_an_unmeasured_marker_from_its_
     # the speaker's face is 4% wider and 3% shorter than the layout: the fill follows the neighbours
     assert (np.linalg.norm(template[philtrum] - face[philtrum])
             < np.linalg.norm(LAYOUT.neutral_mm[philtrum] - face[philtrum]))
+
+
+def test_second_chance_ignores_a_neighbours_taken_blob_but_not_a_free_one():
+    from pipelines.labeling.template import _assign_view
+
+    # marker 0's template projection is 4.2 px off its blob (outside its 2 px gate); marker 1, 5.9 px
+    # away, named its own blob 6 px from marker 0's projection (seed 71, lip_outer_upper_l4, front)
+    proj = np.array([[0.0, 0.0], [5.9, 0.0], [30.0, 0.0]])
+    blobs = np.array([[-4.2, 0.0], [6.0, 0.0], [30.1, 0.0]])
+    pick, _ = _assign_view(proj, blobs, np.zeros(3, bool))
+    assert pick.tolist() == [0, 1, 2]
+    # a free blob as near as the neighbour's (nobody's) still makes marker 0's nearest blob unsure
+    pick, _ = _assign_view(proj, np.vstack([blobs, [[-1.0, -6.0]]]), np.zeros(3, bool))
+    assert pick.tolist() == [-1, 1, 2]
