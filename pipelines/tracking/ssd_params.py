@@ -88,8 +88,11 @@ MAX_GUIDE_DEVIATION = 1.0
 #: ``GUIDE_DIRECTION_MIN_PX``; a disc sliding off the opening upper lip into the mouth moved 0.92
 #: diameter across its guides' motion: seed 33, unit ``wen``).
 MAX_GUIDE_ACROSS = 0.75
-#: Guides moving less than this (px per frame) give no direction: the whole deviation counts as across.
+#: Guides moving less than this (px per frame) give no direction: the whole deviation counts, against
+#: ``MAX_GUIDE_STILL`` diameters (ours: the truth's largest deviation there was 0.33 diameter; a disc
+#: followed 4.9 px down the opening lips' line while its guides moved 0.47 px: seed 41, unit ``le``).
 GUIDE_DIRECTION_MIN_PX = 0.5
+MAX_GUIDE_STILL = 0.5
 #: Frames between progress reports.
 PROGRESS_EVERY = 10
 

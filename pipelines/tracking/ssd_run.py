@@ -25,6 +25,7 @@ from pipelines.tracking.ssd_params import (
     GUIDE_DIRECTION_MIN_PX,
     MAX_GUIDE_ACROSS,
     MAX_GUIDE_DEVIATION,
+    MAX_GUIDE_STILL,
     MAX_RING_ALLOWANCE,
     MIN_GUIDES,
     MIN_WEIGHT_SIGMA_PX,
@@ -57,15 +58,18 @@ def jumped(disp_px: np.ndarray, motion_px: np.ndarray, diameter_px: float) -> np
     """(K,) bool: a lip marker's frame displacement ``disp_px (K, 2)`` left its guides' mean motion
     ``motion_px (K, 2)``: by more than ``MAX_GUIDE_DEVIATION`` diameters (the inner lip outruns the
     middle lip when the mouth opens), or by more than ``MAX_GUIDE_ACROSS`` across that motion; guides
-    slower than ``GUIDE_DIRECTION_MIN_PX`` give no direction (the whole deviation is across).  NaN: False."""
+    slower than ``GUIDE_DIRECTION_MIN_PX`` give no direction: then the whole deviation may be at most
+    ``MAX_GUIDE_STILL`` diameters.  NaN: False."""
     dev = disp_px - motion_px
     speed = np.hypot(*motion_px.T)
     moving = speed >= GUIDE_DIRECTION_MIN_PX
     unit = np.where(moving[:, None], motion_px / np.where(moving, speed, 1.0)[:, None], 0.0)
     size = np.hypot(*dev.T)
-    across = np.where(moving, np.abs(dev[:, 0] * unit[:, 1] - dev[:, 1] * unit[:, 0]), size)
+    across = np.abs(dev[:, 0] * unit[:, 1] - dev[:, 1] * unit[:, 0])
     with np.errstate(invalid="ignore"):
-        return (size > MAX_GUIDE_DEVIATION * diameter_px) | (across > MAX_GUIDE_ACROSS * diameter_px)
+        return ((size > MAX_GUIDE_DEVIATION * diameter_px)
+                | (moving & (across > MAX_GUIDE_ACROSS * diameter_px))
+                | (~moving & (size > MAX_GUIDE_STILL * diameter_px)))
 
 
 class Run:

@@ -71,6 +71,7 @@ def test_the_inner_lip_may_outrun_its_guides_along_their_motion():
 def test_still_guides_judge_the_whole_deviation_and_nan_never_jumps():
     from pipelines.tracking.ssd_run import jumped
 
-    motion = np.array([[0.1, 0.0], [0.1, 0.0], [np.nan, np.nan], [0.0, 0.0]])
-    disp = np.array([[0.0, 5.5], [0.0, 4.5], [9.0, 9.0], [np.nan, np.nan]])
-    assert jumped(disp, motion, 6.8).tolist() == [True, False, False, False]
+    # seed 41, unit le, front view: the guides moved 0.47 px, lip_inner_upper_r3's track 5.4 px down
+    motion = np.array([[0.09, 0.46], [0.1, 0.0], [np.nan, np.nan], [0.0, 0.0]])
+    disp = np.array([[0.35, 5.38], [0.0, 3.0], [9.0, 9.0], [np.nan, np.nan]])
+    assert jumped(disp, motion, 7.11).tolist() == [True, False, False, False]
