@@ -132,6 +132,33 @@ def test_second_build_skips_up_to_date_steps_and_keeps_an_edit(built, tmp_path):
     log.path.unlink()
 
 
+def test_a_newer_tracking_version_tracks_again_and_keeps_the_edits(built, tmp_path, monkeypatch):
+    from pipelines import take_steps
+    from pipelines.edits import EditLog, TrackSet, mark_not_visible
+
+    root, _, _, _ = built
+    unit = sorted((root / "units").iterdir())[0].name
+    tracks_path = root / "work" / "units" / unit / "tracks.npz"
+    labels_path = root / "work" / "units" / unit / "labels.json"
+    stamp = tracks_path.stat().st_mtime_ns, labels_path.stat().st_mtime_ns
+    tracks = np.load(tracks_path)
+    k = int(np.flatnonzero(np.isfinite(tracks["uv_px"][:, 7, :, 0]).all(axis=0))[0])
+    ts = TrackSet(tuple(tracks["cameras"]), tuple(tracks["marker_names"]), tracks["uv_px"].copy(),
+                  tracks["confidence"].copy())
+    log = EditLog(root / "work" / "units" / unit / "edits.jsonl")
+    for cam in range(3):
+        edit = mark_not_visible(ts, cam, k, 7, 7)
+        edit.apply(ts)
+        log.record_do(edit)
+    monkeypatch.setitem(take_steps.STEP_VERSIONS, "track", take_steps.STEP_VERSIONS["track"] + 1)
+    out = tmp_path / "upgraded.h5"
+    run_build(root, out)
+    assert tracks_path.stat().st_mtime_ns != stamp[0]  # tracked again by the newer version
+    assert labels_path.stat().st_mtime_ns == stamp[1]  # labeling was up to date
+    assert np.isnan(read_database(out).units[unit].raw_xyz_mm[7, k]).all()  # the edit replayed on the new tracks
+    log.path.unlink()
+
+
 # -- bad input -------------------------------------------------------------------------------------------
 
 def run_cli(*args) -> int:
