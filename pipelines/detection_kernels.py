@@ -1,0 +1,142 @@
+"""The compiled inner loop of :mod:`pipelines.detection`: measuring the blob at the centre of each
+darkness patch (numba; one plain loop over patches).  :func:`measure_blobs` computes exactly what
+``detection._measure`` documents, patch by patch:
+
+- ``peak``: the largest darkness in the central 3 x 3 pixels;
+- the blob: the pixels at ``shape_level`` of the peak within ``reach_px`` of the centre, grown from the
+  centre pixel 8-connected for at most ``steps`` layers (the centre itself belongs to it only when it
+  is at that level);
+- ``diameter`` from its area, ``ratio`` (minor / major axis) from its second moments;
+- ``ring``: the fraction of the ring at ``min(0.75 diameter + 1, half - 0.5)`` px (+-0.5 px) at
+  ``ring_level`` of the peak;
+- the sub-pixel offset ``(du, dv)``: the centroid of the darkness above ``start * peak`` over the
+  blob's 8-neighbourhood within ``diameter / 2 + 1.5`` px, where ``start`` rises above the ring's
+  ``ring_percentile`` darkness plus ``line_margin`` (a line the disc touches does not pull it),
+  clipped to ``[centroid_level, max_centroid_level]``.
+
+Compiled on first use and cached on disk (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _percentile(values, q):
+    """``np.percentile(values, q)`` (linear interpolation) of a 1-D float64 array; NaN when empty."""
+    n = len(values)
+    if n == 0:
+        return np.nan
+    v = np.sort(values)
+    at = (n - 1) * (q / 100.0)
+    lo = int(np.floor(at))
+    hi = min(lo + 1, n - 1)
+    a, b, t = v[lo], v[hi], at - lo
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
+
+
+@njit(cache=True)
+def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_percentile, line_margin,
+                  centroid_level, max_centroid_level):
+    """``patch (N, P, P)`` float64 darkness patches centred on candidate peaks (P = 2 half + 1).
+    Returns ``(N, 6)`` float64 columns peak, diameter, ratio, ring, du, dv (see the module doc)."""
+    n, p = patch.shape[0], patch.shape[1]
+    out = np.empty((n, 6))
+    blob = np.zeros((p, p), np.bool_)
+    seen = np.zeros((p, p), np.bool_)
+    frontier = np.empty((p * p, 2), np.int64)
+    nxt = np.empty((p * p, 2), np.int64)
+    ring_vals = np.empty(p * p)
+    for i in range(n):
+        x = patch[i]
+        peak = -np.inf
+        for r in range(half - 1, half + 2):
+            for c in range(half - 1, half + 2):
+                peak = max(peak, x[r, c])
+        thr = shape_level * peak
+        blob[:, :] = False
+        seen[:, :] = False
+        # layered growth from the centre through the pixels at the level within reach
+        nf = 1
+        frontier[0, 0], frontier[0, 1] = half, half
+        seen[half, half] = True
+        if x[half, half] >= thr:
+            blob[half, half] = True
+        for _ in range(steps):
+            nn = 0
+            for f in range(nf):
+                r0, c0 = frontier[f, 0], frontier[f, 1]
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        r, c = r0 + dr, c0 + dc
+                        if r < 0 or r >= p or c < 0 or c >= p or seen[r, c]:
+                            continue
+                        if x[r, c] >= thr and np.hypot(r - half, c - half) <= reach_px:
+                            seen[r, c] = True
+                            blob[r, c] = True
+                            nxt[nn, 0], nxt[nn, 1] = r, c
+                            nn += 1
+            if nn == 0:
+                break
+            frontier[:nn] = nxt[:nn]
+            nf = nn
+        area = 0.0
+        sx = sy = sxx_ = syy_ = sxy_ = 0.0
+        for r in range(p):
+            for c in range(p):
+                if blob[r, c]:
+                    dx, dy = c - half, r - half
+                    area += 1.0
+                    sx += dx
+                    sy += dy
+                    sxx_ += dx * dx
+                    syy_ += dy * dy
+                    sxy_ += dx * dy
+        m = max(area, 1.0)
+        mx, my = sx / m, sy / m
+        sxx = sxx_ / m - mx * mx + 1.0 / 12.0
+        syy = syy_ / m - my * my + 1.0 / 12.0
+        sxy = sxy_ / m - mx * my
+        tr, det = sxx + syy, sxx * syy - sxy * sxy
+        disc = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
+        ratio = np.sqrt(max(tr / 2.0 - disc, 0.0) / max(tr / 2.0 + disc, 1e-12))
+        diameter = 2.0 * np.sqrt(area / np.pi)
+        r_out = min(0.75 * diameter + 1.0, half - 0.5)
+        n_ring = 0
+        n_dark = 0
+        for r in range(p):
+            for c in range(p):
+                if abs(np.hypot(r - half, c - half) - r_out) <= 0.5:
+                    ring_vals[n_ring] = x[r, c]
+                    n_ring += 1
+                    if x[r, c] >= ring_level * peak:
+                        n_dark += 1
+        ring = n_dark / max(n_ring, 1)
+        ring_dark = _percentile(ring_vals[:n_ring], ring_percentile)
+        start = max(centroid_level, ring_dark / max(peak, 1e-9) + line_margin)
+        start = min(max(start, centroid_level), max_centroid_level)
+        base = start * peak
+        near_r = diameter / 2.0 + 1.5
+        sw = su = sv = 0.0
+        for r in range(p):
+            for c in range(p):
+                if np.hypot(r - half, c - half) > near_r:
+                    continue
+                grown = False  # in the blob's 3 x 3 dilation
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        rr, cc = r + dr, c + dc
+                        if 0 <= rr < p and 0 <= cc < p and blob[rr, cc]:
+                            grown = True
+                if not grown:
+                    continue
+                wgt = max(x[r, c] - base, 0.0)
+                sw += wgt
+                su += wgt * (c - half)
+                sv += wgt * (r - half)
+        sw = max(sw, 1e-12)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = peak, diameter, ratio, ring
+        out[i, 4], out[i, 5] = su / sw, sv / sw
+    return out
