@@ -107,21 +107,28 @@ def test_report_and_progress(built):
     assert "s:s01" in text and "look at:" in text
 
 
+def hide_in_every_view(root: Path, unit: str, frame: int):
+    """The operator's edit "not visible" at ``frame`` in every view, recorded in the unit's edit log,
+    for the first marker all views saw there; returns (marker index, EditLog)."""
+    from pipelines.edits import EditLog, TrackSet, mark_not_visible
+
+    tracks = np.load(root / "work" / "units" / unit / "tracks.npz")
+    k = int(np.flatnonzero(np.isfinite(tracks["uv_px"][:, frame, :, 0]).all(axis=0))[0])
+    ts = TrackSet(tuple(tracks["cameras"]), tuple(tracks["marker_names"]), tracks["uv_px"].copy(),
+                  tracks["confidence"].copy())
+    log = EditLog(root / "work" / "units" / unit / "edits.jsonl")
+    for cam in range(len(ts.cameras)):
+        edit = mark_not_visible(ts, cam, k, frame, frame)
+        edit.apply(ts)
+        log.record_do(edit)
+    return k, log
+
+
 def test_second_build_skips_up_to_date_steps_and_keeps_an_edit(built, tmp_path):
     root, db_path, _, _ = built
     stamp = {p: p.stat().st_mtime_ns for p in (root / "work").rglob("*.npz")}
     unit = sorted((root / "units").iterdir())[0].name
-    tracks = np.load(root / "work" / "units" / unit / "tracks.npz")
-    k = int(np.flatnonzero(np.isfinite(tracks["uv_px"][:, 5, :, 0]).all(axis=0))[0])  # seen by all views
-    from pipelines.edits import EditLog, TrackSet, mark_not_visible
-
-    ts = TrackSet(tuple(tracks["cameras"]), tuple(tracks["marker_names"]), tracks["uv_px"].copy(),
-                  tracks["confidence"].copy())
-    log = EditLog(root / "work" / "units" / unit / "edits.jsonl")
-    for cam in range(3):
-        edit = mark_not_visible(ts, cam, k, 5, 5)
-        edit.apply(ts)
-        log.record_do(edit)
+    k, log = hide_in_every_view(root, unit, 5)
     out = tmp_path / "again.h5"
     run_build(root, out)
     changed = {p for p in stamp if p.stat().st_mtime_ns != stamp[p]}
@@ -134,22 +141,13 @@ def test_second_build_skips_up_to_date_steps_and_keeps_an_edit(built, tmp_path):
 
 def test_a_newer_tracking_version_tracks_again_and_keeps_the_edits(built, tmp_path, monkeypatch):
     from pipelines import take_steps
-    from pipelines.edits import EditLog, TrackSet, mark_not_visible
 
     root, _, _, _ = built
     unit = sorted((root / "units").iterdir())[0].name
     tracks_path = root / "work" / "units" / unit / "tracks.npz"
     labels_path = root / "work" / "units" / unit / "labels.json"
     stamp = tracks_path.stat().st_mtime_ns, labels_path.stat().st_mtime_ns
-    tracks = np.load(tracks_path)
-    k = int(np.flatnonzero(np.isfinite(tracks["uv_px"][:, 7, :, 0]).all(axis=0))[0])
-    ts = TrackSet(tuple(tracks["cameras"]), tuple(tracks["marker_names"]), tracks["uv_px"].copy(),
-                  tracks["confidence"].copy())
-    log = EditLog(root / "work" / "units" / unit / "edits.jsonl")
-    for cam in range(3):
-        edit = mark_not_visible(ts, cam, k, 7, 7)
-        edit.apply(ts)
-        log.record_do(edit)
+    k, log = hide_in_every_view(root, unit, 7)
     monkeypatch.setitem(take_steps.STEP_VERSIONS, "track", take_steps.STEP_VERSIONS["track"] + 1)
     out = tmp_path / "upgraded.h5"
     run_build(root, out)
