@@ -97,6 +97,23 @@ def _ncc_residual(x, sp, t0, st, w):
 
 
 @njit(cache=True)
+def ncc_residuals(patches, t0, w):
+    """:func:`_ncc_residual` of each patch ``patches (N, P*P)`` float64 (centred here) against the
+    zero-mean template ``t0 (N, P*P)`` under weights ``w (P*P,)``: (N,)."""
+    n = patches.shape[0]
+    out = np.empty(n)
+    buf = np.empty(patches.shape[1])
+    for i in range(n):
+        buf[:] = patches[i]
+        sp = _centre(buf, w)
+        st = 0.0
+        for k in range(buf.size):
+            st += w[k] * t0[i, k] * t0[i, k]
+        out[i] = _ncc_residual(buf, sp, t0[i], np.sqrt(st), w)
+    return out
+
+
+@njit(cache=True)
 def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """Inverse-compositional Gauss-Newton translation, gain and offset normalized, per marker.
 

@@ -180,14 +180,9 @@ def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, we
     """(N,) weighted RMS difference after gain and offset normalization, in units of the template's
     weighted standard deviation: ``sqrt(2 (1 - NCC))``; 0 = identical, ~1.4 = unrelated, 2 = inverted."""
     n, p, _ = patches.shape
-    w = (weights / weights.sum()).reshape(p * p)
-    x = patches.reshape(n, p * p)
-    t = zero_mean_templates.reshape(n, p * p)
-    x = x - (x @ w)[:, None]
-    sp = np.sqrt((x * x) @ w)
-    st = np.sqrt((t * t) @ w)
-    ncc = ((x * t) @ w) / np.maximum(sp * st, 1e-9)
-    return np.sqrt(np.maximum(2.0 * (1.0 - ncc), 0.0))
+    flat = np.ascontiguousarray(np.reshape(patches, (n, p * p)), np.float64)
+    t0 = np.ascontiguousarray(np.reshape(zero_mean_templates, (n, p * p)), np.float64)
+    return kn.ncc_residuals(flat, t0, _unit(weights).ravel())  # the refinement's residual, compiled
 
 
 def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel, weights: np.ndarray,

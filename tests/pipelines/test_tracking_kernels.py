@@ -147,6 +147,22 @@ def test_sampling_a_nan_position_gives_a_nan_patch_and_leaves_the_others():
 
 
 # --- template model and Gauss-Newton ------------------------------------------------------------
+def test_normalized_residual_matches_numpy_and_reads_gain_and_offset_as_nothing():
+    rng = np.random.default_rng(4)
+    p = 11
+    x = rng.normal(100, 20, (30, p, p))
+    t = rng.normal(0, 10, (30, p, p))
+    t -= t.mean(axis=(1, 2), keepdims=True)
+    w = pt.gaussian_weights(5, 2.0)
+    wf = (w / w.sum()).ravel()
+    t0 = t - ((t.reshape(30, -1) @ wf)[:, None, None])  # zero weighted mean
+    got = pt.normalized_residual(x, t0, w)
+    np.testing.assert_allclose(got, ref_residual(x.reshape(30, -1), t0.reshape(30, -1), wf), atol=1e-9)
+    same = pt.normalized_residual(3.0 * t0 + 50.0, t0, w)  # the template under gain and offset
+    np.testing.assert_allclose(same, 0.0, atol=1e-6)
+    np.testing.assert_allclose(pt.normalized_residual(-t0, t0, w), 2.0, atol=1e-6)  # inverted
+
+
 def test_template_model_matches_numpy():
     rng = np.random.default_rng(4)
     tmpl = rng.uniform(0, 255, (20, 11, 11))
