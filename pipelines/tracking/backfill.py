@@ -53,10 +53,15 @@ def gaps(track: Track2D) -> list[tuple[int, int, int]]:
     return out
 
 
-def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np.ndarray | None = None) -> Track2D:
-    """``forward`` (a forward run) with its gaps tracked backward (see the module docstring).  Returns
-    a new :class:`Track2D`; ``forward`` itself when there is no gap."""
+def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np.ndarray | None = None,
+             markers: list[int] | tuple[int, ...] | None = None) -> Track2D:
+    """``forward`` (a forward run) with its gaps tracked backward (see the module docstring); only the
+    gaps of ``markers`` (indices; None = every marker's).  Returns a new :class:`Track2D`; ``forward``
+    itself when there is no gap to fill."""
     found = gaps(forward)
+    if markers is not None:
+        wanted = {int(m) for m in markers}
+        found = [g for g in found if g[0] in wanted]
     if not found:
         return forward
     out = Track2D(forward.uv_px.copy(), forward.confidence.copy(), forward.status.copy(), forward.first_frame,

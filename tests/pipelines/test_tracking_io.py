@@ -80,3 +80,11 @@ def test_no_gap_no_run():
     forward = forward_with({2: [10, 11]})  # lost to the end: nothing to track back from
     tracker = BackwardRecorder()
     assert backfill(tracker, "video.mp4", forward) is forward and not tracker.calls
+
+
+def test_only_the_asked_markers_gaps_are_filled():
+    tracker = BackwardRecorder()
+    out = backfill(tracker, "v.mp4", forward_with({0: [2, 3], 2: [5, 6]}), markers=[2])
+    assert len(tracker.calls) == 1 and tracker.calls[0][0] == 7  # one run, from where marker 2 is found
+    assert np.isfinite(out.uv_px[[5, 6], 2]).all()
+    assert np.isnan(out.uv_px[[2, 3], 0]).all()  # marker 0's gap left alone

@@ -184,3 +184,44 @@ def test_edit_retriangulates_the_touched_frame(tiny):
     moved = np.linalg.norm(s.xyz_mm[6, k] - truth[6, k]) if np.isfinite(s.xyz_mm[6, k]).all() else np.inf
     assert moved > 1.0 or not s.used[2, 6, k]  # the point moved, or the bad view was rejected
     assert np.allclose(s.xyz_mm[5], truth[5])  # untouched frames keep their points
+
+
+class GapThenFound:
+    """An SSD-named tracker: forward, marker 20 is lost on frames 5-7 and found again on 8 (the truth
+    elsewhere); backward runs (the gap fill) see every seeded marker at the truth.  Records the calls."""
+
+    name = "ssd"
+
+    def __init__(self, truth_uv_px: np.ndarray):
+        self.truth = truth_uv_px  # (F, K, 2) of the view
+        self.calls: list[tuple[int, int, int | None]] = []
+
+    def track(self, video_path, start_uv_px, start_frame=0, direction=1, progress=None, stop_frame=None,
+              guide_groups=None, expected_uv_px=None):
+        from pipelines.tracking import Track2D, TrackStatus
+
+        self.calls.append((start_frame, direction, stop_frame))
+        stop = (len(self.truth) if direction > 0 else -1) if stop_frame is None else stop_frame
+        frames = np.arange(start_frame, stop, direction)
+        uv = np.where(np.isfinite(start_uv_px)[None], self.truth[frames], np.nan)
+        if direction > 0:
+            uv[np.isin(frames, [5, 6, 7]), 20] = np.nan
+        order = np.argsort(frames)
+        uv = uv[order]
+        status = np.where(np.isfinite(uv[..., 0]), TrackStatus.TRACKED, TrackStatus.LOST).astype(np.uint8)
+        return Track2D(uv, np.where(np.isfinite(uv[..., 0]), 0.9, 0.0), status, int(frames.min()),
+                       {"marker_diameter_px": 6.0})
+
+
+def test_retrack_forward_fills_a_gap_back_from_where_the_marker_is_found_again(tiny):
+    truth = tiny.uv_px["ba"][1]
+    tracker = GapThenFound(truth)
+    s = UnitSession.open(tiny.root, "ba", tracker=tracker)
+    MoveMarker(cam=1, frame=3, marker=20, uv_px=tuple(truth[3, 20])).do(s)
+    Retrack(cam=1, frame=3, markers=(20,), direction=1).do(s)
+    assert tracker.calls[0][1] == 1 and any(d == -1 for _, d, _ in tracker.calls[1:])  # forward, then back
+    np.testing.assert_allclose(s.tracks.uv_px[1, 4:, 20], truth[4:, 20])  # the gap 5-7 filled, no NaN
+    # backward re-tracks get no fill (it tracks forward in time, which the build's fill does not do)
+    tracker.calls.clear()
+    Retrack(cam=1, frame=9, markers=(20,), direction=-1).do(s)
+    assert all(d == -1 for _, d, _ in tracker.calls) and len(tracker.calls) == 1
