@@ -30,7 +30,7 @@ from db.progress import Progress, silent
 from pipelines.cameras import CameraSet
 from pipelines.capture import Take
 from pipelines.edits import EditLog, TrackSet
-from pipelines.tracking.backfill import backfill
+from pipelines.tracking.backfill import track_filled
 from pipelines.tracking.guides import lip_guide_groups
 from pipelines.workspace import Workspace, fingerprint
 
@@ -189,10 +189,9 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
             progress(f"tracking {take.name} ({cam})", i * max(total, 1) + done, len(names) * max(total, 1))
 
         expected = None if labels.get("expected_uv_px") is None else labels["expected_uv_px"][i]
-        result = impl.track(take.videos[cam], labels["uv_px"][i], progress=report, guide_groups=groups,
-                            expected_uv_px=expected)
-        if tracker.name == "ssd":  # a marker unseen and then found (again): tracked back through the gap
-            result = backfill(impl, take.videos[cam], result, groups)
+        # a marker unseen and then found (again): tracked back through the gap
+        result = track_filled(impl, take.videos[cam], labels["uv_px"][i], groups, progress=report,
+                              expected_uv_px=expected)
         uv.append(result.uv_px)
         conf.append(result.confidence)
         status.append(result.status)

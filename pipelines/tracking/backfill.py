@@ -92,6 +92,17 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np
     return out
 
 
+def track_filled(tracker, video_path: str | Path, start_uv_px: np.ndarray, guide_groups: np.ndarray | None = None,
+                 markers: list[int] | tuple[int, ...] | None = None, **track_args) -> Track2D:
+    """``tracker.track(video_path, start_uv_px, guide_groups=..., **track_args)``, and for a forward
+    run of the SSD tracker its gaps (of ``markers``; None = all) tracked backward (:func:`backfill`).
+    LK is the plain comparison tracker and a backward run has no forward fill: both are returned as run."""
+    result = tracker.track(video_path, start_uv_px, guide_groups=guide_groups, **track_args)
+    if track_args.get("direction", 1) > 0 and getattr(tracker, "name", "") == "ssd":
+        result = backfill(tracker, video_path, result, guide_groups, markers=markers)
+    return result
+
+
 def _one_run(todo: list[tuple[int, int, int]], seen: np.ndarray) -> tuple[list, list]:
     """The gaps one backward run fills, and the gaps left.  ``todo`` ``(marker, first row, end row)``
     latest end first; ``seen (F, K)``.  The run starts where the first gap ends and fills the gaps

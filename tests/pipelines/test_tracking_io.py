@@ -88,3 +88,26 @@ def test_only_the_asked_markers_gaps_are_filled():
     assert len(tracker.calls) == 1 and tracker.calls[0][0] == 7  # one run, from where marker 2 is found
     assert np.isfinite(out.uv_px[[5, 6], 2]).all()
     assert np.isnan(out.uv_px[[2, 3], 0]).all()  # marker 0's gap left alone
+
+
+class ForwardWithGap(BackwardRecorder):
+    """Forward: the run of :func:`forward_with` (marker 1 lost on rows 3-5); backward: as the recorder."""
+
+    def __init__(self, name: str):
+        super().__init__()
+        self.name = name
+
+    def track(self, video_path, start_uv_px, start_frame=0, direction=1, stop_frame=None, guide_groups=None):
+        if direction > 0:
+            return forward_with({1: [3, 4, 5]})
+        return super().track(video_path, start_uv_px, start_frame, direction, stop_frame, guide_groups)
+
+
+def test_only_a_forward_ssd_run_is_filled():
+    from pipelines.tracking.backfill import track_filled
+
+    ssd = ForwardWithGap("ssd")
+    assert np.isfinite(track_filled(ssd, "v.mp4", np.zeros((3, 2))).uv_px[3:6, 1]).all()
+    assert len(ssd.calls) == 1
+    lk = ForwardWithGap("lk")  # the plain comparison tracker: its run as it is
+    assert np.isnan(track_filled(lk, "v.mp4", np.zeros((3, 2))).uv_px[3:6, 1]).all() and not lk.calls

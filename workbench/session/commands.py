@@ -139,7 +139,7 @@ class Retrack(Command):
     The run stops before the next frame the operator edited for that marker (a re-track never
     overwrites a fix) or at ``stop_frame`` (exclusive) / the end of the video.  Forward, a selected
     marker that the SSD tracker lost and found again is tracked back through the gap from where it was
-    found (:func:`pipelines.tracking.backfill.backfill`, as the build does).  The result replaces
+    found (:func:`pipelines.tracking.backfill.track_filled`, as the build does).  The result replaces
     the old track up to the last frame where the tracker still saw the marker; beyond that the old
     track is kept (the tracker lost it, the old track is no worse).  Frames inside the kept range
     where the tracker did not see the marker become NaN: an honest gap to fill or fix.
@@ -173,16 +173,13 @@ class Retrack(Command):
         if stop is not None and (stop - self.frame) * self.direction <= 1:
             raise InputError(f"frame {self.frame} is next to a fix or the end of the take: nothing to re-track")
         tracker = session.tracker or default_tracker()
+        from pipelines.tracking.backfill import track_filled
         from pipelines.tracking.guides import lip_guide_groups
 
-        groups = lip_guide_groups(tracks.marker_names)
-        video = session.video_path(self.cam)
-        result = tracker.track(video, start, self.frame, self.direction, progress, stop, guide_groups=groups)
-        if self.direction > 0 and getattr(tracker, "name", "") == "ssd":
-            from pipelines.tracking.backfill import backfill
-
-            # as in the build: where a selected marker was lost and found again, track it back through the gap
-            result = backfill(tracker, video, result, groups, markers=self.markers)
+        # as in the build: where a selected marker was lost and found again, tracked back through the gap
+        result = track_filled(tracker, session.video_path(self.cam), start, lip_guide_groups(tracks.marker_names),
+                              markers=self.markers, start_frame=self.frame, direction=self.direction,
+                              progress=progress, stop_frame=stop)
         return self._edit_from(session, result)
 
     def _stop(self, session) -> int | None:
