@@ -35,9 +35,13 @@ class VideoInfo:
     size_px: tuple[int, int]
 
 
-def _open(path: Path) -> cv2.VideoCapture:
+def _require_file(path: Path) -> None:
     if not path.is_file():
         raise InputError(f"video {path} is missing: record it again or remove the folder")
+
+
+def _open(path: Path) -> cv2.VideoCapture:
+    _require_file(path)
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise InputError(f"video {path} cannot be opened (not a video, or damaged): re-export it as MP4")
@@ -57,8 +61,7 @@ def clear_probe_cache() -> None:
 
 def _version(path: Path) -> tuple[str, int, int]:
     """What identifies one version of a video file; InputError when it is missing."""
-    if not path.is_file():
-        raise InputError(f"video {path} is missing: record it again or remove the folder")
+    _require_file(path)
     st = path.stat()
     return str(path.resolve()), int(st.st_size), int(st.st_mtime_ns)
 
