@@ -67,8 +67,9 @@ def take_paths(ws: Workspace, take: Take) -> dict[str, object]:
 #: Version of what each step computes, part of its fingerprint: bumped when a step's algorithm changes
 #: what it writes, so that a work folder made by an earlier version is computed again instead of being
 #: taken as up to date (the operator's edits live apart, in ``edits.jsonl``, and are replayed).
-#: relabel 2: the second chance ignores named blobs; track 2: the jump check across the guides'
-#: motion and while they are still, the 0.7-diameter claim radius, re-detection every 2nd frame.
+#: relabel 2: the look again and the second chance that ignores named blobs; track 2: same-lip
+#: guides, expected markers, the backward fill, the jump check across the guides' motion, the
+#: 0.7-diameter claim radius, re-detection every 2nd frame.
 STEP_VERSIONS = {"label": 1, "relabel": 2, "track": 2}
 
 
@@ -120,8 +121,7 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
     tpath = template_path(ws, draft)
     template = ws.load_json(tpath) if tpath.is_file() else None
     key = None if template is None else ws.stored_fingerprint(tpath)
-    fp = fingerprint([], {"step": "relabel", "version": STEP_VERSIONS["relabel"], "template": key,
-                          "look_again": True}, [label_fp])
+    fp = fingerprint([], {"step": "relabel", "version": STEP_VERSIONS["relabel"], "template": key}, [label_fp])
     out = paths["labels_draft" if draft else "labels"]
     if ws.up_to_date(out, fp):
         return fp
@@ -177,8 +177,7 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], "guides": "same-lip",
-                          "expected": True, "backfill": True, **tracker.as_dict()}, [label_fp])
+    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], **tracker.as_dict()}, [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
