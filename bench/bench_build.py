@@ -98,12 +98,12 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
     # gauge) separates "the front camera's frame is off" from "the shape is off"
     from pipelines.normalization import rigid_fit
 
-    src, dst = (np.concatenate(a) for a in zip(*pairs))
-    R, t, _ = rigid_fit(src, dst)
-    aligned = np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
-    src, dst = (np.concatenate(a) for a in zip(*head_pairs))
-    R, t, _ = rigid_fit(src, dst)
-    head = np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
+    def after_one_rigid_fit(point_pairs: list) -> np.ndarray:
+        src, dst = (np.concatenate(a) for a in zip(*point_pairs))
+        R, t, _ = rigid_fit(src, dst)
+        return np.linalg.norm(src @ np.asarray(R).T + np.asarray(t) - dst, axis=-1)
+
+    aligned, head = after_one_rigid_fit(pairs), after_one_rigid_fit(head_pairs)
     dev = np.concatenate(rigid_dev)
     dev = dev[np.isfinite(dev)]
     return {
