@@ -14,6 +14,9 @@ from __future__ import annotations
 
 from typing import Protocol
 
+#: A loop over frames (or board views) reports its progress every this many items.
+PROGRESS_EVERY = 10
+
 
 class Progress(Protocol):
     def __call__(self, stage: str, done: int, total: int) -> None: ...

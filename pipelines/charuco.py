@@ -27,14 +27,12 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
-from db.progress import Progress, silent
+from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.calibration import CalibrationInput, CalibrationResult, PlanarTarget, View, calibrate_cameras
 from pipelines.charuco_refine import refine_detections
 from pipelines.video import iter_frames, probe_video
 
 BOARD_TYPES = ("charuco",)
-#: Report detection progress every this many frames.
-PROGRESS_EVERY = 10
 #: By default the board is looked for in at most about this many frames per video, evenly spaced
 #: (neighbouring frames show nearly the same pose; detection is the slow part).
 MAX_DETECTED_FRAMES = 300

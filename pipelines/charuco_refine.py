@@ -44,7 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from db.progress import Progress, silent
+from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.bundle_adjust import distort_and_project
 from pipelines.calibration import CalibrationResult, View
 from pipelines.cameras import Camera
@@ -80,8 +80,6 @@ LOCAL_HALF_SQUARES = 1.0
 LOCAL_SEARCH_PX = 4
 #: Corners nearer the board's edge than this (px) are left to the whole-board fit.
 MIN_LOCAL_HALF_PX = 8
-#: Report refinement progress every this many views.
-PROGRESS_EVERY = 10
 #: Less than this share of the board inside the frame: too little to fit a homography to.
 MIN_VISIBLE_FRACTION = 0.2
 

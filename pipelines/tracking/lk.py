@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
-from db.progress import Progress, silent
+from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.tracking.base import Track2D, TrackStatus, check_request, stream_frames
 
 #: Default LK window, px (square) and pyramid levels above the full resolution.
@@ -28,7 +28,6 @@ MAX_FB_ERROR_PX = 0.5
 #: LK iteration stop: this many iterations or a step below this many px.
 LK_MAX_ITERATIONS = 30
 LK_EPSILON_PX = 0.003
-PROGRESS_EVERY = 10
 
 
 class LKTracker:

@@ -46,10 +46,10 @@ from typing import Any
 import numpy as np
 
 from db.errors import InputError
-from db.progress import Progress, silent
+from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.tracking.base import Track2D, check_request, stream_frames
 from pipelines.tracking.guides import check_guide_groups
-from pipelines.tracking.ssd_params import PROGRESS_EVERY, match_confidence
+from pipelines.tracking.ssd_params import match_confidence
 from pipelines.tracking.ssd_run import Run, check_complete
 
 #: eq. 1, m: mask width, px (the paper gives no value; ours: a ~6 px marker and a ring of skin).

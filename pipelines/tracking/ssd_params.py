@@ -93,8 +93,6 @@ MAX_GUIDE_ACROSS = 0.75
 #: followed 4.9 px down the opening lips' line while its guides moved 0.47 px: seed 41, unit ``le``).
 GUIDE_DIRECTION_MIN_PX = 0.5
 MAX_GUIDE_STILL = 0.5
-#: Frames between progress reports.
-PROGRESS_EVERY = 10
 
 
 def match_confidence(residual: np.ndarray, contrast_ratio: np.ndarray) -> np.ndarray:
