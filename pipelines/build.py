@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import warnings as _warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +36,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.layout import Layout
+from db.parallel import run_jobs
 from db.progress import Progress, silent
 from pipelines.build_report import BuildReport, TakeReport
 from pipelines.cameras import CameraSet
@@ -65,8 +65,10 @@ class BuildSettings:
     jobs: int = 1
 
 
-def calibrate_capture(capture: Capture, ws: Workspace, progress: Progress = silent) -> tuple[CameraSet, str]:
-    """Cameras from the ChArUco calibration videos (``work/calibration.json``)."""
+def calibrate_capture(capture: Capture, ws: Workspace, progress: Progress = silent,
+                      jobs: int = 1) -> tuple[CameraSet, str]:
+    """Cameras from the ChArUco calibration videos (``work/calibration.json``); ``jobs`` processes
+    search the videos and refine the corners (the same cameras)."""
     from pipelines.charuco import BoardSpec, calibrate_from_videos
 
     videos = capture.calibration.videos
@@ -74,7 +76,8 @@ def calibrate_capture(capture: Capture, ws: Workspace, progress: Progress = sile
     path = ws.calibration_path
     fresh = not ws.up_to_date(path, fp)
     if fresh:
-        cameras = calibrate_from_videos(videos, BoardSpec.from_capture(capture.board), progress=progress).camera_set
+        cameras = calibrate_from_videos(videos, BoardSpec.from_capture(capture.board), progress=progress,
+                                        jobs=jobs).camera_set
     else:
         cameras = CameraSet.from_json(path.read_text(encoding="utf-8"), str(path))
     _check_finite(cameras)
@@ -201,23 +204,10 @@ def normalize_take(ws: Workspace, take: Take, layout: Layout, neutral_mm: np.nda
 def _run_takes(capture: Capture, ws: Workspace, takes: list[Take], jobs: int, stage: str, job, *args,
                progress: Progress) -> dict[str, str]:
     """``job(capture_root, work_root, kind, name, *args, progress)`` for every take, in ``jobs``
-    processes; returns each take's fingerprint by ``kind:name``."""
-    fps: dict[str, str] = {}
-    total = len(takes)
-    if jobs <= 1 or total <= 1:
-        for i, take in enumerate(takes):
-            progress(stage, i, total)
-            fps[take.kind + ":" + take.name] = job(str(capture.root), str(ws.root), take.kind, take.name, *args,
-                                                   progress=progress)
-        progress(stage, total, total)
-        return fps
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(job, str(capture.root), str(ws.root), t.kind, t.name, *args): t for t in takes}
-        for i, fut in enumerate(as_completed(futures)):
-            take = futures[fut]
-            fps[take.kind + ":" + take.name] = fut.result()
-            progress(stage, i + 1, total)
-    return fps
+    processes (:func:`db.parallel.run_jobs`); returns each take's fingerprint by ``kind:name``."""
+    arguments = [(str(capture.root), str(ws.root), t.kind, t.name, *args) for t in takes]
+    fps = run_jobs(job, arguments, jobs, stage, progress, pass_progress=True)
+    return {t.kind + ":" + t.name: fp for t, fp in zip(takes, fps)}
 
 
 def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path | None = None,
@@ -245,7 +235,7 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
     grouping = read_grouping_csv(grouping_csv) if grouping_csv else default_grouping()
 
     ws = Workspace.for_capture(capture.root, Path(work_dir) if work_dir else None)
-    cameras, calib_fp = calibrate_capture(capture, ws, progress)
+    cameras, calib_fp = calibrate_capture(capture, ws, progress, settings.jobs)
     _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, progress=progress)
     build_template(ws, unit_takes, capture.layout, draft=True)
     _run_takes(capture, ws, unit_takes, settings.jobs, "measuring the speaker's face", draft_take, calib_fp,

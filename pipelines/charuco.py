@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
+from db.parallel import run_jobs
 from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.calibration import CalibrationInput, CalibrationResult, PlanarTarget, View, calibrate_cameras
 from pipelines.charuco_refine import refine_detections
@@ -167,9 +168,14 @@ def detect_board_video(video_path: str | Path, board: BoardSpec, progress: Progr
     return found
 
 
+def _detect_job(video_path: str | Path, board: BoardSpec, step: int, progress: Progress = silent) -> dict[int, View]:
+    """:func:`detect_board_video` with its arguments in the order :func:`db.parallel.run_jobs` gives them."""
+    return detect_board_video(video_path, board, progress=progress, step=step)
+
+
 def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model: str = "standard",
                           progress: Progress = silent, step: int | None = None,
-                          refine_passes: int = REFINE_PASSES) -> CalibrationResult:
+                          refine_passes: int = REFINE_PASSES, jobs: int = 1) -> CalibrationResult:
     """Calibrate the cameras from their synchronized calibration videos.
 
     ``videos``: camera name -> video path, reference (world) camera first.
@@ -177,6 +183,8 @@ def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model
     None picks it so that about MAX_DETECTED_FRAMES frames are searched.
     ``refine_passes``: rounds of corner refinement and recalibration
     (:mod:`pipelines.charuco_refine`); 0 calibrates from the detected corners.
+    ``jobs`` > 1: the videos are searched, and their corners refined, in that many
+    processes (the same result).
     Raises InputError naming the camera when the board is never found in its
     video, and whatever :func:`pipelines.calibration.calibrate_cameras` raises."""
     if len(videos) < 2:
@@ -190,15 +198,14 @@ def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model
                              f"{first.fps:g} fps: the cameras of one capture must record synchronized, at one rate")
     if step is None:
         step = max(1, -(-max(info.frames for info in infos.values()) // MAX_DETECTED_FRAMES))
-    detections = []
-    for name, path in videos.items():
-        found = detect_board_video(path, board, progress=progress, step=step)
+    detections = run_jobs(_detect_job, [(path, board, step) for path in videos.values()], jobs,
+                          "finding the board", progress, pass_progress=True)
+    for (name, path), found in zip(videos.items(), detections):
         if not found:
             raise InputError(
                 f"the ChArUco board was not found in any frame of {path} ({name} camera): check that the "
                 "[board] keys of capture.toml match the printed board (squares, dictionary) and that the board "
                 "is in view and in focus")
-        detections.append(found)
     inp = CalibrationInput(
         target=board.target(),
         camera_names=tuple(videos),
@@ -207,7 +214,8 @@ def calibrate_from_videos(videos: dict[str, str | Path], board: BoardSpec, model
     )
     result = calibrate_cameras(inp, model=model, progress=progress)
     for _ in range(refine_passes):
-        refined, _stats = refine_detections(videos, board.cv_board(), inp.detections, result, progress=progress)
+        refined, _stats = refine_detections(videos, board.cv_board(), inp.detections, result, progress=progress,
+                                            jobs=jobs)
         inp = replace(inp, detections=refined)
         result = calibrate_cameras(inp, model=model, progress=progress)
     return result

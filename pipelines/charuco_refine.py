@@ -44,6 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from db.parallel import run_jobs
 from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines.bundle_adjust import distort_and_project
 from pipelines.calibration import CalibrationResult, View
@@ -245,39 +246,62 @@ def _local_fit(template: BoardTemplate, rect: np.ndarray, mask: np.ndarray, q0: 
 
 def refine_detections(videos: dict[str, str | Path], cv_board: cv2.aruco.CharucoBoard,
                       detections: tuple[dict[int, View], ...], result: CalibrationResult,
-                      progress: Progress = silent) -> tuple[tuple[dict[int, View], ...], RefinementStats]:
+                      progress: Progress = silent,
+                      jobs: int = 1) -> tuple[tuple[dict[int, View], ...], RefinementStats]:
     """Refine every detected view of every camera with the calibration ``result``.
 
     ``videos`` camera name -> calibration video, in ``result``'s camera order;
-    ``detections`` (C,) dicts frame -> detected View.  Streams each video once.
-    Views the calibration did not use (no board pose) keep their detected
-    corners.  Returns the refined detections (same frames and ids) and counts."""
+    ``detections`` (C,) dicts frame -> detected View.  Views the calibration did not use (no board
+    pose) keep their detected corners.  ``jobs`` > 1: each camera's views are split into ``jobs``
+    runs of consecutive frames, refined in that many processes (:func:`db.parallel.run_jobs`; each
+    run decodes its stretch of the video once); the result is the same.  Returns the refined
+    detections (same frames and ids) and counts."""
     template = BoardTemplate.from_board(cv_board)
     pose_of = {int(f): b for b, f in enumerate(result.frames)}
-    refined, accepted, tried, rho = [], 0, 0, []
+    pieces = []  # (camera index, path, camera, {frame: (view, R_cb, t_cb)}) per run of frames
     for c, path in enumerate(videos.values()):
         camera, dets = result.camera_set[c], detections[c]
-        out = dict(dets)
         todo = sorted(f for f in dets if f in pose_of and np.all(np.isfinite(result.board_R[pose_of[f]])))
-        stage = f"refining the board corners in {Path(path).name}"
-        progress(stage, 0, len(todo))
-        if todo:
-            wanted, done = set(todo), 0
-            for index, gray in enumerate(iter_frames(path)):
-                if index in wanted:
-                    b = pose_of[index]
-                    R_cb, t_cb = board_pose_in_camera(camera, result.board_R[b], result.board_t_mm[b])
-                    r = refine_view(gray, dets[index], template, camera, R_cb, t_cb)
-                    out[index] = r.view
-                    accepted += r.accepted
-                    rho.append(r.correlation)
-                    done += 1
-                    if done % PROGRESS_EVERY == 0:
-                        progress(stage, done, len(todo))
-                if index >= todo[-1]:
-                    break
-            tried += len(todo)
-        progress(stage, len(todo), len(todo))
-        refined.append(out)
+        for run in (np.array_split(todo, jobs) if jobs > 1 else [todo]):
+            views = {int(f): (dets[f], *board_pose_in_camera(camera, result.board_R[pose_of[f]],
+                                                               result.board_t_mm[pose_of[f]])) for f in run}
+            pieces.append((c, path, camera, views))
+    args = [(path, template, camera, views) for _, path, camera, views in pieces]
+    outcomes = run_jobs(refine_frames, args, jobs, "refining the board corners", progress, pass_progress=True)
+    refined = [dict(d) for d in detections]
+    accepted, tried, rho = 0, 0, []
+    for (c, _, _, views), (out, n_accepted, correlations) in zip(pieces, outcomes):
+        refined[c].update(out)
+        accepted += n_accepted
+        tried += len(views)
+        rho.extend(correlations)
     median_rho = float(np.nanmedian(rho)) if np.any(np.isfinite(rho)) else float("nan")
     return tuple(refined), RefinementStats(tried, accepted, median_rho)
+
+
+def refine_frames(path: str | Path, template: BoardTemplate, camera: Camera,
+                  views: dict[int, tuple[View, np.ndarray, np.ndarray]],
+                  progress: Progress = silent) -> tuple[dict[int, View], int, list[float]]:
+    """:func:`refine_view` of the ``views`` (frame -> detected view and the board's pose in this
+    camera, ``R_cb (3, 3)``, ``t_cb (3,)`` mm) of one calibration video, decoding it once from the
+    first of those frames to the last.  Returns the refined views, how many corners were accepted,
+    and each view's correlation."""
+    out: dict[int, View] = {}
+    accepted, rho = 0, []
+    stage = f"refining the board corners in {Path(path).name}"
+    progress(stage, 0, len(views))
+    if views:
+        first, last = min(views), max(views)
+        for index, gray in enumerate(iter_frames(path, start=first), start=first):
+            if index in views:
+                view, R_cb, t_cb = views[index]
+                r = refine_view(gray, view, template, camera, R_cb, t_cb)
+                out[index] = r.view
+                accepted += r.accepted
+                rho.append(r.correlation)
+                if len(out) % PROGRESS_EVERY == 0:
+                    progress(stage, len(out), len(views))
+            if index >= last:
+                break
+    progress(stage, len(views), len(views))
+    return out, accepted, rho

@@ -187,6 +187,28 @@ def test_board_never_found_names_the_camera(tmp_path, rendered_videos):
         calibrate_from_videos({"front": paths["front"], "left": paths["left"], "right": blank}, spec)
 
 
+def test_calibration_in_worker_processes_gives_the_same_cameras(rendered_videos):
+    """``jobs=2``: the videos searched and their corners refined in two processes (the corners in runs
+    of frames), the cameras identical to the last bit; progress names the parallel stages."""
+    spec, paths = rendered_videos
+    serial = calibrate_from_videos(paths, spec)
+    calls = []
+    parallel = calibrate_from_videos(paths, spec, jobs=2, progress=lambda s, d, t: calls.append((s, d, t)))
+    for a, b in zip(serial.camera_set, parallel.camera_set):
+        for field in ("K", "dist", "R", "t_mm"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert ("finding the board", 3, 3) in calls
+    assert ("refining the board corners", 6, 6) in calls  # 3 cameras x 2 runs of frames
+
+
+def test_board_never_found_in_a_worker_names_the_camera(tmp_path, rendered_videos):
+    spec, paths = rendered_videos
+    blank = tmp_path / "left.mp4"
+    write_video(blank, [np.full(SIZE[::-1], 120, np.uint8)] * 5)
+    with pytest.raises(InputError, match=r"not found in any frame of .*left\.mp4 \(left camera\)"):
+        calibrate_from_videos({"front": paths["front"], "left": blank, "right": paths["right"]}, spec, jobs=2)
+
+
 def test_default_step_bounds_the_frames_searched(rendered_videos, monkeypatch):
     import pipelines.charuco as charuco
 

@@ -1,0 +1,46 @@
+"""db.parallel.run_jobs: results in the order of the arguments, progress, errors from workers."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from db.errors import InputError
+from db.parallel import run_jobs
+
+
+def square_and_pid(x: int, progress=None) -> tuple[int, int, bool]:
+    if progress is not None:
+        progress("inside", x, 9)
+    return x * x, os.getpid(), progress is not None
+
+
+def fail_on_three(x: int) -> int:
+    if x == 3:
+        raise InputError("three is bad: use another number")
+    return x
+
+
+def test_workers_return_results_in_argument_order_with_progress():
+    calls = []
+    out = run_jobs(square_and_pid, [(x,) for x in range(6)], 2, "squaring", lambda s, d, t: calls.append((s, d, t)))
+    assert [r[0] for r in out] == [x * x for x in range(6)]
+    assert {r[1] for r in out} - {os.getpid()}  # ran in other processes
+    assert not any(r[2] for r in out)  # workers report through run_jobs, not their own progress
+    assert calls[0] == ("squaring", 0, 6) and calls[-1] == ("squaring", 6, 6)
+    assert [d for _, d, _ in calls] == list(range(7))
+
+
+def test_one_job_runs_here_and_passes_the_progress_on():
+    calls = []
+    out = run_jobs(square_and_pid, [(2,), (3,)], 1, "squaring", lambda s, d, t: calls.append((s, d)),
+                   pass_progress=True)
+    assert out == [(4, os.getpid(), True), (9, os.getpid(), True)]
+    assert calls == [("squaring", 0), ("inside", 2), ("squaring", 1), ("inside", 3), ("squaring", 2)]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_workers_error_reaches_the_caller(jobs):
+    with pytest.raises(InputError, match="three is bad"):
+        run_jobs(fail_on_three, [(x,) for x in range(5)], jobs, "checking")
