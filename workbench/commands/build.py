@@ -2,23 +2,36 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 NAME = "build"
 HELP = "calibrate, label, track, triangulate and normalize a capture, and write the viseme database"
 DESCRIPTION = (
     "Runs every step on every unit and sentence of a capture folder, skipping steps whose results in the "
-    "working folder (CAPTURE/work, or --work) are up to date, writes the HDF5 viseme database (temporary "
+    "working folder (CAPTURE/work, or --work) are up to date (made from the same videos, settings and "
+    "earlier results by the same version of the step's method; a work folder of an older release is "
+    "recomputed, the operator's track edits replayed on it), writes the HDF5 viseme database (temporary "
     "file, then rename) and prints a report: reprojection RMS per camera, tracked fraction per take, "
     "flagged markers and what to look at."
 )
+
+
+def default_jobs() -> int:
+    """One worker process per CPU core this process may use (each holds one take, ~300 MB)."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
 
 
 def register(p) -> None:
     p.add_argument("capture", type=Path, help="the capture folder (holds capture.toml)")
     p.add_argument("-o", "--output", type=Path, required=True, help="the database to write (.h5)")
     p.add_argument("--work", type=Path, default=None, help="working folder (default: CAPTURE/work)")
-    p.add_argument("--jobs", type=int, default=1, help="takes processed in parallel processes (default 1)")
+    p.add_argument("--jobs", type=int, default=default_jobs(),
+                   help="worker processes for the calibration videos and the takes (default: one per CPU "
+                        f"core, {default_jobs()} here; 1 runs everything in this process)")
     p.add_argument("--units", default=None, help="comma-separated units to build (default: all)")
     p.add_argument("--tracker", choices=["ssd", "lk"], default="ssd",
                    help="2D tracker: ssd (SSD block matching, eq. 1, sub-pixel and drift-free; default) or "
