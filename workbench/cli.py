@@ -15,9 +15,12 @@ line and exits 2, with no traceback.
 from __future__ import annotations
 
 import argparse
+import ctypes.util
 import importlib
+import os
 import pkgutil
 import sys
+from collections.abc import MutableMapping
 
 from db.errors import Cancelled, InputError
 from workbench import __version__, commands
@@ -56,7 +59,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The VTK variable that names the render window class VTK creates (VTK >= 9.4).
+VTK_WINDOW_VARIABLE = "VTK_DEFAULT_OPENGL_WINDOW"
+
+
+def prefer_egl_without_display(environ: MutableMapping[str, str] = os.environ) -> bool:
+    """Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY``) and with an EGL library, tell VTK to
+    render off screen through EGL straight away: it would otherwise try X first and print "bad X
+    server connection" warnings before falling back to EGL (``workbench sample``, the preview), which
+    reads like a failure to an operator.  A choice already in the environment is kept.  Returns
+    whether the variable now names EGL."""
+    if not environ.get("DISPLAY") and not environ.get("WAYLAND_DISPLAY") and ctypes.util.find_library("EGL"):
+        environ.setdefault(VTK_WINDOW_VARIABLE, "vtkEGLRenderWindow")
+    return environ.get(VTK_WINDOW_VARIABLE) == "vtkEGLRenderWindow"
+
+
 def main(argv: list[str] | None = None) -> int:
+    prefer_egl_without_display()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
