@@ -1,15 +1,27 @@
 """The one way a step runs independent pieces of work in parallel processes, with progress.
 
 :func:`run_jobs` calls ``job(*args)`` for every ``args`` tuple, in up to ``jobs`` worker processes
-(forked: the job and its arguments must be importable module-level functions and picklable
-values), reports ``progress(stage, done, total)`` as pieces complete, and returns the results in the
-order of the arguments.  With ``jobs <= 1`` (or one piece) everything runs here, in order, and a
-job that takes a ``progress`` keyword is given the caller's (``pass_progress``), so its own frame
-loop reports inside the step.  A worker's exception is raised here, as the first one to complete.
+(the job must be an importable module-level function and its arguments picklable), reports
+``progress(stage, done, total)`` as pieces complete, and returns the results in the order of the
+arguments.  With ``jobs <= 1`` (or one piece) everything runs here, in order, and a job that takes a
+``progress`` keyword is given the caller's (``pass_progress``), so its own frame loop reports inside
+the step.  A worker's exception is raised here, as the first one to complete.
+
+When ``progress`` raises (:class:`db.errors.Cancelled` from the GUI's cancel button, or Ctrl-C),
+the pieces not started yet are dropped and only the running ones are waited for, so a cancelled
+build stops after the takes in hand, not after the whole stage.
+
+Workers are forked from the main thread (cheap: they inherit the imported modules and the video
+probes).  Called from another thread (the GUI runs its steps in a thread pool) they come from a
+fork server instead: forking a process whose other threads may hold locks (Qt's, OpenCV's) can
+deadlock the child.  :func:`default_jobs` is one worker per CPU core.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -29,9 +41,33 @@ def run_jobs(job: Callable[..., Any], arguments: Sequence[tuple], jobs: int, sta
         progress(stage, total, total)
         return results
     progress(stage, 0, total)
-    with ProcessPoolExecutor(max_workers=min(jobs, total)) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, total), mp_context=_context(job)) as pool:
         futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
-        for done, fut in enumerate(as_completed(futures), start=1):
-            results[futures[fut]] = fut.result()
-            progress(stage, done, total)
+        try:
+            for done, fut in enumerate(as_completed(futures), start=1):
+                results[futures[fut]] = fut.result()
+                progress(stage, done, total)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()  # the pieces not started; the running ones finish (the pool waits for them)
+            raise
     return results
+
+
+def default_jobs() -> int:
+    """One worker process per CPU core this process may use."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _context(job: Callable[..., Any]) -> multiprocessing.context.BaseContext:
+    """The platform's default start method from the main thread (fork on Linux), a fork server from
+    any other (see the module docstring); the server imports ``job``'s module once, before it forks
+    the workers."""
+    if threading.current_thread() is threading.main_thread():
+        return multiprocessing.get_context()
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([job.__module__])  # no effect once the server runs: its workers import
+    return ctx

@@ -44,3 +44,44 @@ def test_one_job_runs_here_and_passes_the_progress_on():
 def test_a_workers_error_reaches_the_caller(jobs):
     with pytest.raises(InputError, match="three is bad"):
         run_jobs(fail_on_three, [(x,) for x in range(5)], jobs, "checking")
+
+
+def sleep_and_mark(folder: str, i: int) -> int:
+    import time
+    from pathlib import Path
+
+    time.sleep(0.4)
+    Path(folder, f"{i}.done").touch()
+    return i
+
+
+def test_cancelling_drops_the_pieces_not_started(tmp_path):
+    """The GUI's cancel (progress raising Cancelled) stops a parallel stage after the running pieces."""
+    from db.errors import Cancelled
+
+    def cancel_after_first(stage, done, total):
+        if done >= 1:
+            raise Cancelled()
+
+    with pytest.raises(Cancelled):
+        run_jobs(sleep_and_mark, [(str(tmp_path), i) for i in range(12)], 2, "sleeping", cancel_after_first)
+    assert 1 <= len(list(tmp_path.glob("*.done"))) <= 6  # 12 would be the whole stage
+
+
+def parent_pid(_: int) -> int:
+    return os.getppid()
+
+
+def test_workers_started_from_another_thread_come_from_a_fork_server():
+    """The GUI runs the build in a worker thread: forking that process could deadlock, so the workers
+    are children of a fork server there, and still give the results in order."""
+    import threading
+
+    out = {}
+    thread = threading.Thread(target=lambda: out.update(r=run_jobs(square_and_pid, [(x,) for x in range(4)], 2, "s"),
+                                                        p=run_jobs(parent_pid, [(0,), (1,)], 2, "p")))
+    thread.start()
+    thread.join(120)
+    assert [r[0] for r in out["r"]] == [0, 1, 4, 9]
+    assert os.getpid() not in out["p"]  # their parent is the fork server, not this process
+    assert run_jobs(parent_pid, [(0,), (1,)], 2, "p") == [os.getpid()] * 2  # forked here from the main thread

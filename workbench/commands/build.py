@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
+
+from db.parallel import default_jobs
 
 NAME = "build"
 HELP = "calibrate, label, track, triangulate and normalize a capture, and write the viseme database"
@@ -15,14 +16,6 @@ DESCRIPTION = (
     "file, then rename) and prints a report: reprojection RMS per camera, tracked fraction per take, "
     "flagged markers and what to look at."
 )
-
-
-def default_jobs() -> int:
-    """One worker process per CPU core this process may use (each holds one take, ~300 MB)."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def register(p) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from db.errors import InputError
+from db.parallel import default_jobs
 from pipelines.synthetic.generate import SampleRequest, generate_capture, resolve_units
 from pipelines.synthetic.presets import PRESETS, get_preset
 from pipelines.synthetic.rig import parse_size
@@ -33,7 +34,8 @@ def register(parser) -> None:
     parser.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
     parser.add_argument("--preset", default="sample", choices=sorted(PRESETS), help="named defaults")
     parser.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists and is not empty")
-    parser.add_argument("--jobs", type=int, default=2, metavar="N", help="worker processes (default 2)")
+    parser.add_argument("--jobs", type=int, default=default_jobs(), metavar="N",
+                        help=f"worker processes (default: one per CPU core, {default_jobs()} here)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
