@@ -177,3 +177,39 @@ def test_screenshot_command_writes_pngs(capture, tmp_path, capsys):
     assert "must end in .png" in capsys.readouterr().err
     assert main(["gui", str(tmp_path / "none"), "--screenshot", str(out)]) == 2
     assert main(["gui", str(capture), "--tab", "3d"]) == 2
+
+
+@pytest.mark.slow
+def test_the_real_build_from_the_gui_uses_worker_processes(qtbot, tmp_path, monkeypatch):
+    """The GUI runs its steps in a thread pool; the build's worker processes then come from a fork
+    server (db.parallel), and the whole build finishes (no deadlock of a forked Qt process) with the
+    database written and the report shown.  The sample capture cut to one unit and its sentence."""
+    from tests.conftest import SAMPLE_CAPTURE
+
+    if not (SAMPLE_CAPTURE / "capture.toml").is_file():
+        pytest.skip("sample_videos/ not generated (make sample-videos)")
+    root = tmp_path / "capture"
+    keep = sorted(p.name for p in (SAMPLE_CAPTURE / "units").iterdir())[0]
+    shutil.copytree(SAMPLE_CAPTURE, root, ignore=lambda d, names: [
+        n for n in names if n == "work" or (d.endswith("units") and n != keep)])
+    import db.parallel
+
+    monkeypatch.setattr(db.parallel, "default_jobs", lambda: 2)  # parallel even on a one-core machine
+    monkeypatch.setattr(steps, "default_jobs", lambda: 2)
+    methods = []
+    context = db.parallel._context
+    monkeypatch.setattr(db.parallel, "_context", lambda job: methods.append(context(job).get_start_method())
+                        or context(job))
+    w = MainWindow(root)
+    qtbot.addWidget(w)
+    qtbot.waitUntil(lambda: not w.status_runner.busy, timeout=10000)
+    stages = []
+    w.runner.progress.connect(lambda stage, done, total: stages.append(stage))
+    with qtbot.waitSignal(w.runner.idle, timeout=300000):
+        assert w.build_database()
+    assert not w.errors, w.errors
+    assert w.export.output_path().is_file()
+    assert "database:" in w.export.summary.toPlainText()
+    assert "refining the board corners" in stages and "building takes" in stages  # the parallel stages
+    assert methods and set(methods) == {"forkserver"}
+    w.close()

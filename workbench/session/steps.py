@@ -1,15 +1,18 @@
 """The build steps the GUI can run, as ``job(progress)`` callables (no Qt, no algorithm).
 
 Each wraps :mod:`pipelines.build` so a step started from the GUI does exactly what
-``workbench build`` does, skipping what is up to date (fingerprints), and reports through the one
-progress mechanism.  ``Cancel`` works because the GUI's progress callable raises
-:class:`db.errors.Cancelled`.
+``workbench build`` does, skipping what is up to date (fingerprints), with as many worker processes
+as its default (one per CPU core; :mod:`db.parallel` starts them from a fork server, as the GUI runs
+steps in a thread), and reports through the one progress mechanism.  ``Cancel`` works because the
+GUI's progress callable raises :class:`db.errors.Cancelled` (in a parallel stage, after the takes in
+hand).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from db.parallel import default_jobs
 from db.progress import Progress, silent
 
 #: The steps offered in the Build menu: (id, menu text).
@@ -28,7 +31,7 @@ def calibrate(capture_root: str | Path, work_dir: str | Path | None = None, prog
 
     capture = open_capture(capture_root)
     check_views(capture.calibration, capture.fps)
-    cameras, _ = calibrate_capture(capture, Workspace.for_capture(capture.root, work_dir), progress)
+    cameras, _ = calibrate_capture(capture, Workspace.for_capture(capture.root, work_dir), progress, default_jobs())
     return cameras
 
 
@@ -54,7 +57,7 @@ def build_database(capture_root: str | Path, out_db: str | Path, work_dir: str |
                    units: list[str] | None = None, grouping_csv: str | Path | None = None,
                    progress: Progress = silent):
     """Every step, capture to database (``workbench build``); returns the BuildReport."""
-    from pipelines.build import run_build
+    from pipelines.build import BuildSettings, run_build
 
-    return run_build(capture_root, out_db, work_dir=work_dir, units=units, grouping_csv=grouping_csv,
-                     progress=progress)
+    return run_build(capture_root, out_db, work_dir=work_dir, settings=BuildSettings(jobs=default_jobs()),
+                     units=units, grouping_csv=grouping_csv, progress=progress)
