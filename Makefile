@@ -10,9 +10,10 @@ BIN    := $(VENV)/bin
 DEMO   := build/demo
 # Debian packages the project needs at run time or in tests (installed when running as root):
 # espeak-ng for TTS timing and audio, EGL/OSMesa and the xcb libraries for off-screen 3D and Qt,
-# a CJK font so the GUI can show Chinese text.
+# a CJK font so the GUI can show Chinese text, libva-drm2 so QtMultimedia loads (the Preview tab's
+# speech; without it the preview plays silently).
 DEBS   := espeak-ng libespeak-ng1 xvfb libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-image0 \
-          libxcb-render-util0 libxkbcommon-x11-0 libegl1 libgl1 libosmesa6 fonts-wqy-microhei
+          libxcb-render-util0 libxkbcommon-x11-0 libegl1 libgl1 libosmesa6 fonts-wqy-microhei libva-drm2
 
 .PHONY: demo test lint sample-videos system-deps clean
 

@@ -230,9 +230,9 @@ class PreviewTab(QWidget):
             self.error.emit("synthesize first: type the text and press Synthesize")
             return
         self._t0 = time.monotonic() - self.slider.value() / self.result.animation.fps
-        self._start_audio(self.slider.value() / self.result.animation.fps)
         self._timer.start(max(int(500 / self.result.animation.fps), 5))
         self.play_button.setText("Pause")
+        self._start_audio()
 
     def pause(self) -> None:
         self._timer.stop()
@@ -249,7 +249,8 @@ class PreviewTab(QWidget):
         if f != self.slider.value():
             self.slider.setValue(f)
 
-    def _start_audio(self, at_s: float) -> None:
+    def _start_audio(self) -> None:
+        """Play the speech from the picture's time (see :meth:`_clock_ms`)."""
         wav = self.result.audio_wav
         if wav is None:
             return
@@ -262,9 +263,26 @@ class PreviewTab(QWidget):
             self._player = QMediaPlayer(self)
             self._audio = QAudioOutput(self)
             self._player.setAudioOutput(self._audio)
-        self._player.setSource(QUrl.fromLocalFile(str(wav)))
-        self._player.setPosition(int(at_s * 1000))
+            self._player.mediaStatusChanged.connect(self._audio_loaded)
+        url = QUrl.fromLocalFile(str(wav))
+        if self._player.source() != url:
+            # the media loads asynchronously and a seek before it has loaded is dropped (the speech
+            # then started at 0 whatever the slider said): _audio_loaded seeks and plays
+            self._player.setSource(url)
+            return
+        self._player.setPosition(self._clock_ms())
         self._player.play()
+
+    def _audio_loaded(self, status) -> None:
+        from PySide6.QtMultimedia import QMediaPlayer
+
+        if status == QMediaPlayer.MediaStatus.LoadedMedia and self._timer.isActive():
+            self._player.setPosition(self._clock_ms())  # the picture's time now, after the loading
+            self._player.play()
+
+    def _clock_ms(self) -> int:
+        """Where playback is now, ms from the animation's start (the picture's clock)."""
+        return max(int(1000 * (time.monotonic() - self._t0)), 0)
 
     def shutdown(self) -> None:
         self.pause()
