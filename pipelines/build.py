@@ -3,7 +3,9 @@
 Read top to bottom, :func:`run_build` is the whole pipeline for one capture:
 
 1. :func:`pipelines.capture.open_capture` and :func:`pipelines.capture.check_views`
-   (fail fast on a bad capture, before minutes of work);
+   (fail fast on a bad capture, before minutes of work), and
+   :func:`pipelines.marker_size.marker_size_advice` (markers far larger than the
+   marker steps are tuned for: how to downscale the videos);
 2. :func:`calibrate_capture` (ChArUco videos -> cameras, ``calibration.json``);
 3. per take (units, then sentences; ``--jobs`` processes): ``label_take``
    (pass 1: the first frame named from the layout's approximate shape);
@@ -41,6 +43,7 @@ from db.progress import Progress, silent
 from pipelines.build_report import BuildReport, TakeReport
 from pipelines.cameras import CameraSet
 from pipelines.capture import Capture, Take, check_views, open_capture
+from pipelines.marker_size import marker_size_advice
 from pipelines.take_steps import (
     TrackerSettings,
     label_take,
@@ -213,10 +216,10 @@ def _run_takes(capture: Capture, ws: Workspace, takes: list[Take], jobs: int, st
 def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path | None = None,
               settings: BuildSettings | None = None, units: list[str] | None = None,
               grouping_csv: str | Path | None = None, progress: Progress = silent) -> BuildReport:
-    """Build the viseme database of a capture.  See the module docstring for the steps."""
+    """Build the viseme database of a capture.  See the module docstring for the steps.  Markers
+    larger than the marker steps are tuned for (:mod:`pipelines.marker_size`) put advice in the
+    report, and on an error that stops the build."""
     from db.visemes import default_grouping, read_grouping_csv
-    from db.writer import write_database
-    from pipelines.assemble import assemble_database
 
     settings = settings or BuildSettings()
     capture = open_capture(capture_root)
@@ -234,7 +237,26 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
         grouping_csv = capture.root / GROUPING_FILE  # the operator's grouping, saved by the GUI editor
     grouping = read_grouping_csv(grouping_csv) if grouping_csv else default_grouping()
 
-    ws = Workspace.for_capture(capture.root, Path(work_dir) if work_dir else None)
+    advice = marker_size_advice(takes[0]) if takes else None
+    try:
+        report = _build(capture, unit_takes, takes, grouping, Path(work_dir) if work_dir else None, out_db,
+                        settings, progress)
+    except InputError as exc:
+        if advice is None:
+            raise
+        raise InputError(f"{exc}; {advice}") from exc
+    if advice is not None:
+        report.advice.append(advice)
+    return report
+
+
+def _build(capture: Capture, unit_takes: list[Take], takes: list[Take], grouping, work_dir: Path | None,
+           out_db: str | Path, settings: BuildSettings, progress: Progress) -> BuildReport:
+    """:func:`run_build` once the capture is checked: every step, then the database and the report."""
+    from db.writer import write_database
+    from pipelines.assemble import assemble_database
+
+    ws = Workspace.for_capture(capture.root, work_dir)
     cameras, calib_fp = calibrate_capture(capture, ws, progress, settings.jobs)
     _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, progress=progress)
     build_template(ws, unit_takes, capture.layout, draft=True)

@@ -36,10 +36,12 @@ class BuildReport:
     takes: list[TakeReport]
     warnings: list[str] = field(default_factory=list)
     missing_visemes: list[str] = field(default_factory=list)
+    advice: list[str] = field(default_factory=list)
 
     def look_at(self) -> list[str]:
-        """The operator's to-do list, worst first."""
-        todo = []
+        """The operator's to-do list, worst first (advice about the whole capture, such as markers too
+        large for the marker steps, before everything it explains)."""
+        todo = list(self.advice)
         for cam, rms in self.camera_rms_px.items():
             if rms > HIGH_CALIBRATION_RMS_PX:
                 todo.append(f"calibration of {cam}: RMS {rms:.2f} px is high; record the board video again")

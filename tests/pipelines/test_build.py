@@ -211,6 +211,23 @@ def test_board_never_found(tmp_path, capsys):
 
 
 @needs_sample
+def test_an_error_that_stops_the_build_carries_the_marker_size_advice(tmp_path, capsys, monkeypatch):
+    """Markers too large for the marker steps (pipelines.marker_size) make later steps fail in ways
+    that name other causes (1920x1080: "no unit has three rigid markers measured"); the error line then
+    ends with how to downscale the videos."""
+    import pipelines.build as build
+
+    root = copy_capture(tmp_path / "cap")
+    unit = next((root / "units").iterdir())
+    for cam in ("front", "left", "right"):
+        shutil.copy(unit / f"{cam}.mp4", root / "calibration" / f"{cam}.mp4")
+    monkeypatch.setattr(build, "marker_size_advice", lambda take: "downscale the videos to 480 lines")
+    assert run_cli(root, "-o", tmp_path / "x.h5") == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: ") and "board" in err and err.endswith("; downscale the videos to 480 lines")
+
+
+@needs_sample
 def test_nan_calibration(tmp_path, capsys, built):
     src_root = built[0]
     root = copy_capture(tmp_path / "cap")

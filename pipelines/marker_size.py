@@ -1,0 +1,60 @@
+"""Are the markers the size the marker steps are tuned for?
+
+Detection, labeling and tracking carry pixel thresholds measured on 640x480 captures, where the
+paper56 discs are 5-6 px across (`pipelines.detection.TYPICAL_DIAMETER_PX`): the detector's largest
+marker, the tracker's mask and search block, the labeling gates, the triangulation's outlier
+distance.  Markers much larger than that break them.  Measured on the synthetic speaker
+(docs/benchmarks.md, fourth round), 3 units each:
+
+| video | markers | NaN | 3D median / p95 |
+|---|---|---|---|
+| 1280x720 as recorded | ~11 px | 3.61 % | 0.222 / 0.619 mm |
+| the same, downscaled to 480 lines | ~7 px | 1.77 % | 0.118 / 0.422 mm |
+| 1920x1080 as recorded | ~18 px | the build stops: no rigid marker measured | - |
+| the same, downscaled to 480 lines | ~8 px | 1.79 % | 0.121 / 0.461 mm |
+
+:func:`marker_size_advice` measures the markers on the first frame of one take in every view (the
+detector's median diameter; it under-reads blobs beyond its largest size, so large markers read
+~10-12 px) and, when they are larger than ``LARGE_MARKER_PX``, says how to downscale the videos.
+The build puts that in its report and appends it to an error that stops it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipelines.capture import Take
+from pipelines.detection import TYPICAL_DIAMETER_PX, detect_markers
+from pipelines.video import read_frame
+
+#: A view whose markers measure more than this (median, px) is beyond what the marker steps are
+#: tuned for (1.5 times the 640x480 discs' 5-6 px; ours, from the table above: 720p's read 10-11 px).
+LARGE_MARKER_PX = 8.5
+#: The image height the marker steps' thresholds were measured at, lines.
+TUNED_HEIGHT_PX = 480
+#: Fewer detections than this in a view say nothing about the markers' size.
+MIN_MEASURED = 10
+
+
+def marker_size_advice(take: Take) -> str | None:
+    """One sentence for the operator when ``take``'s markers are too large in some view (see the
+    module docstring), else None."""
+    large = []
+    for cam, video in take.videos.items():
+        gray = read_frame(video, 0)
+        d = detect_markers(gray).diameter_px
+        if len(d) >= MIN_MEASURED and np.median(d) > LARGE_MARKER_PX:
+            large.append((cam, float(np.median(d)), gray.shape))
+    if not large:
+        return None
+    cams = ", ".join(f"{cam} ~{d:.0f} px" for cam, d, _ in large)
+    height = max(shape[0] for _, _, shape in large)
+    if height > TUNED_HEIGHT_PX:
+        target = TUNED_HEIGHT_PX  # the size the thresholds were measured at (the reading under-reads)
+    else:  # a close-up: shrink it until the markers measure about the typical size
+        target = 2 * int(round(height * TYPICAL_DIAMETER_PX / max(d for _, d, _ in large) / 2))
+    return (f"the markers are larger than the marker steps are tuned for ({cams} across in {take.kind} "
+            f"{take.name}; 5-8 px is right, as in 640x480 video): downscale every video of the capture, "
+            f"calibration included, to {target} lines (ffmpeg -i IN.mp4 -vf scale=-2:{target}:flags=area "
+            "-crf 12 OUT.mp4) and build again")
+
