@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from db.reader import read_database  # noqa: E402
 from pipelines.build import BuildSettings, run_build  # noqa: E402
+from pipelines.cameras import rotation_angle_deg  # noqa: E402
 from pipelines.take_steps import TrackerSettings  # noqa: E402
 from pipelines.video import iter_frames  # noqa: E402
 
@@ -49,10 +50,6 @@ def decode_seconds(capture: Path) -> float:
         for _ in iter_frames(video):
             pass
     return time.perf_counter() - t
-
-
-def rotation_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
 
 
 def measure(capture: Path, jobs: int, tracker: str) -> dict:
@@ -92,7 +89,7 @@ def measure(capture: Path, jobs: int, tracker: str) -> dict:
         cams = {}
         for name, cam in db.cameras.items():
             R, t = f[f"cameras/{name}/R"][()], f[f"cameras/{name}/t_mm"][()]
-            cams[name] = (float(np.linalg.norm(-cam.R.T @ cam.t_mm + R.T @ t)), rotation_deg(R, cam.R))
+            cams[name] = (float(np.linalg.norm(-cam.R.T @ cam.t_mm + R.T @ t)), rotation_angle_deg(R, cam.R))
     err = np.concatenate(errs)
     # the world is the front camera as calibrated: one rigid motion of the whole reconstruction (the
     # gauge) separates "the front camera's frame is off" from "the shape is off"

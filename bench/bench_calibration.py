@@ -20,6 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pipelines.cameras import rotation_angle_deg  # noqa: E402
 from pipelines.capture import open_capture  # noqa: E402
 from pipelines.charuco import BoardSpec, calibrate_from_videos  # noqa: E402
 from pipelines.video import iter_frames  # noqa: E402
@@ -35,7 +36,7 @@ def camera_errors(capture_root: Path, camera_set) -> str:
     with h5py.File(truth, "r") as h5:
         for cam in camera_set:
             R, t = h5[f"cameras/{cam.name}/R"][()], h5[f"cameras/{cam.name}/t_mm"][()]
-            rot = np.degrees(np.arccos(np.clip((np.trace(R.T @ cam.R) - 1) / 2, -1.0, 1.0)))
+            rot = rotation_angle_deg(R, cam.R)
             out.append(f"{cam.name} {np.linalg.norm(cam.centre_mm - (-R.T @ t)):.3f} mm / {rot:.3f} deg")
     return ", ".join(out)
 

@@ -52,6 +52,12 @@ MIN_DEPTH_MM = 1e-6
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
 
+def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """The angle of the rotation between two rotation matrices (3, 3), degrees: how far a camera's
+    estimated orientation is from the true one."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2, -1, 1))))
+
+
 def _matrix(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     arr = np.array(value, dtype=np.float64)
     if arr.shape != shape or not np.all(np.isfinite(arr)):

@@ -8,7 +8,7 @@ import pytest
 
 from db.c3d_io import export_units_c3d, read_c3d, write_c3d
 from db.errors import InputError
-from tests.db.test_database import MARKERS, make_database
+from tests.db.fakes import MARKERS, make_database
 
 #: C3D float storage is 32-bit: about 7 significant digits, ~1e-4 mm at a metre.
 FLOAT32_TOL_MM = 1e-3

@@ -12,7 +12,7 @@ from db import schema
 from db.errors import InputError
 from db.reader import read_database, read_unit
 from db.writer import write_database
-from tests.db.test_database import make_database
+from tests.db.fakes import make_database
 
 REBUILD = "rebuild the database with workbench build"
 

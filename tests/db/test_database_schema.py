@@ -10,7 +10,7 @@ from db import schema
 from db.schema import DATASETS, match_shape
 from db.writer import write_database
 from tests.conftest import ROOT
-from tests.db.test_database import make_database
+from tests.db.fakes import make_database
 
 
 def _template(path: str) -> str:

@@ -20,7 +20,7 @@ from db.errors import InputError
 from db.reader import read_database
 from db.records import Database
 from db.writer import write_database
-from tests.db.test_database import make_database
+from tests.db.fakes import make_database
 
 FUZZ = settings(max_examples=60, deadline=timedelta(seconds=3), derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
 from db.errors import InputError
 from pipelines.calibration import CalibrationInput, PlanarTarget, calibrate_cameras
+from pipelines.cameras import rotation_angle_deg
+from tests.pipelines.calibration_fakes import GRID, K_TRUE, synthetic_input
 
 # --- the real fixture (OpenCV's MultiViewTest.OneLine) ----------------------------------------
 FIXTURE_CAMERAS = ("cam_0", "cam_1", "cam_3")
@@ -28,9 +29,6 @@ PUBLISHED_T_M = {
     "cam_3": [1.007213763725429, 0.01645068247976361, 0.05394643957910365],
 }
 
-
-def rotation_error_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
 
 
 def load_fixture(folder) -> CalibrationInput:
@@ -60,73 +58,19 @@ def test_real_fixture_matches_published_poses(shared_fixtures):
         cam = rig.by_name(name)
         R_gt = np.array(PUBLISHED_R[name]).reshape(3, 3)
         t_gt = np.array(PUBLISHED_T_M[name]) * 1000.0
-        assert rotation_error_deg(R_gt, cam.R) <= 1.0
+        assert rotation_angle_deg(R_gt, cam.R) <= 1.0
         centre_err_mm = np.linalg.norm(-R_gt.T @ t_gt - cam.centre_mm)
         assert centre_err_mm <= 10.0
         # the published poses are OpenCV's own estimate with per-camera intrinsics, not the truth; the
         # bundle adjustment refines the intrinsics jointly and lands 0.13 / 0.07 deg and 1.5 / 1.8 mm
         # from them (docs/geometry.md) at the same RMS; keep a margin
-        assert rotation_error_deg(R_gt, cam.R) <= 0.2
+        assert rotation_angle_deg(R_gt, cam.R) <= 0.2
         assert centre_err_mm <= 3.0
     assert result.frames_used == {"cam_0": 45, "cam_1": 47, "cam_3": 44}
     seen = np.isfinite(result.per_view_err_px)
     assert seen.sum() == 45 + 47 + 44
     assert np.nanmax(result.per_view_err_px) < 1.0
 
-
-# --- synthetic rigs ------------------------------------------------------------------------
-SIZE = (960, 720)
-K_TRUE = np.array([[1000.0, 0.0, 478.0], [0.0, 1003.0, 362.0], [0.0, 0.0, 1.0]])
-DIST_TRUE = np.array([-0.15, 0.12, 0.0008, -0.0005, 0.0])
-GRID = np.array([[i * 30.0, j * 30.0, 0.0] for j in range(6) for i in range(9)])  # 54 corners, 240 x 150 mm
-
-
-def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    z = target - centre
-    z /= np.linalg.norm(z)
-    x = np.cross([0.0, 1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z])
-    return R, -R @ centre
-
-
-def synthetic_rig():
-    face = np.array([0.0, 0.0, 600.0])
-    rig = [(np.eye(3), np.zeros(3))]
-    for side in (-1, 1):
-        rig.append(look_at(np.array([side * 330.0, -20.0, 80.0]), face))
-    return rig
-
-
-def synthetic_input(frames=36, noise_px=0.15, occlude=0.3, seed=0, only=None):
-    """Board poses around the face; each view keeps the corners inside the image, with random
-    occlusion of a band of columns in a fraction ``occlude`` of views.  ``only``: per frame
-    the set of cameras that may see the board (default: front + one side camera)."""
-    rng = np.random.default_rng(seed)
-    rig = synthetic_rig()
-    dets = [{}, {}, {}]
-    poses = {}
-    centre = GRID.mean(0)
-    for f in range(frames):
-        side = 1 + f % 2
-        Rb = cv2.Rodrigues(rng.uniform(-0.7, 0.7, 3) + [0.0, (0.35 if side == 1 else -0.35), 0.0])[0]
-        tb = np.array([rng.uniform(-90, 90), rng.uniform(-70, 70), rng.uniform(520, 700)]) - Rb @ centre
-        poses[f] = (Rb, tb)
-        world = GRID @ Rb.T + tb
-        cams = only(f) if only else (0, side)
-        for c in cams:
-            R, t = rig[c]
-            uv = cv2.projectPoints(world, cv2.Rodrigues(R)[0], t, K_TRUE, DIST_TRUE)[0].reshape(-1, 2)
-            uv += rng.normal(0.0, noise_px, uv.shape)
-            ok = (uv[:, 0] > 5) & (uv[:, 0] < SIZE[0] - 5) & (uv[:, 1] > 5) & (uv[:, 1] < SIZE[1] - 5)
-            if rng.random() < occlude:
-                lo = rng.integers(0, 6)
-                ok &= ~((GRID[:, 0] >= lo * 30.0) & (GRID[:, 0] <= (lo + 3) * 30.0))
-            ids = np.flatnonzero(ok)
-            perm = rng.permutation(len(ids))  # detectors need not report ids in order
-            dets[c][f] = (ids[perm], uv[ids[perm]])
-    inp = CalibrationInput(PlanarTarget(GRID), ("front", "left", "right"), (SIZE,) * 3, tuple(dets))
-    return inp, rig, poses
 
 
 def test_synthetic_partial_views_recover_the_rig():
@@ -138,7 +82,7 @@ def test_synthetic_partial_views_recover_the_rig():
     for cam, (R, t) in zip(result.camera_set, rig):
         # 0.15 px noise, 24 views per camera pair: errors come from the intrinsics
         # (principal point within ~2 px); measured 0.02-0.09 deg, 0.3-0.9 mm here
-        assert rotation_error_deg(R, cam.R) < 0.25
+        assert rotation_angle_deg(R, cam.R) < 0.25
         assert np.linalg.norm(cam.centre_mm - (-R.T @ t)) < 1.5
         np.testing.assert_allclose(cam.K, K_TRUE, atol=3.0)
         assert result.rms_px[cam.name] < 0.3
@@ -146,7 +90,7 @@ def test_synthetic_partial_views_recover_the_rig():
     for b, f in enumerate(result.frames):
         if result.joint[b]:
             Rb, tb = poses[int(f)]
-            assert rotation_error_deg(Rb, result.board_R[b]) < 0.2
+            assert rotation_angle_deg(Rb, result.board_R[b]) < 0.2
             assert np.linalg.norm(result.board_t_mm[b] - tb) < 1.0
     # a camera that did not see the board in a frame has no error there
     assert np.all(np.isnan(result.per_view_err_px[2, ::2]))
@@ -196,7 +140,7 @@ def test_long_videos_are_subsampled_evenly(monkeypatch):
     assert result.frames_used == {n: int(used[c].sum()) for c, n in enumerate(inp.camera_names)}
     assert result.frames_used == {n: len(d) for n, d in zip(inp.camera_names, inp.detections)}
     assert np.all(np.isfinite(result.board_t_mm))
-    assert rotation_error_deg(rig[1][0], result.camera_set[1].R) < 1.0
+    assert rotation_angle_deg(rig[1][0], result.camera_set[1].R) < 1.0
 
 
 def test_unknown_model_is_input_error():

@@ -14,7 +14,8 @@ from pipelines.bundle_adjust import (
     distort_and_project,
     rotation_matrices,
 )
-from tests.pipelines.test_calibration import DIST_TRUE, GRID, K_TRUE, rotation_error_deg, synthetic_rig
+from pipelines.cameras import rotation_angle_deg
+from tests.pipelines.calibration_fakes import DIST_TRUE, GRID, K_TRUE, synthetic_rig
 
 
 def test_rotation_matrices_match_rodrigues_including_tiny_angles():
@@ -109,7 +110,7 @@ def test_bundle_adjustment_is_robust_to_a_gross_outlier():
     np.testing.assert_allclose(state.K[:, :2, 2], truth.K[:, :2, 2], atol=4.0)
     for c in (1, 2):
         R, R_true = cv2.Rodrigues(state.rvec[c])[0], cv2.Rodrigues(truth.rvec[c])[0]
-        assert rotation_error_deg(R, R_true) < 0.1
+        assert rotation_angle_deg(R, R_true) < 0.1
         assert np.linalg.norm(R.T @ state.t_mm[c] - R_true.T @ truth.t_mm[c]) < 2.5  # measured 1.3 mm
 
 
@@ -118,5 +119,5 @@ def test_board_pose_in_world_from_a_side_camera():
     rows = (obs.camera == 2) & (obs.frame == 0)
     R_cam = cv2.Rodrigues(truth.rvec[2])[0]
     Rb, tb = board_pose_in_world(K_TRUE, DIST_TRUE, R_cam, truth.t_mm[2], obs.target_mm[rows], obs.uv_px[rows])
-    assert rotation_error_deg(Rb, cv2.Rodrigues(truth.board_rvec[0])[0]) < 1e-4
+    assert rotation_angle_deg(Rb, cv2.Rodrigues(truth.board_rvec[0])[0]) < 1e-4
     np.testing.assert_allclose(tb, truth.board_t_mm[0], atol=1e-3)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from db.errors import InputError
-from pipelines.cameras import Camera, CameraSet
+from pipelines.cameras import Camera, CameraSet, rotation_angle_deg
 
 K = np.array([[900.0, 0.0, 640.0], [0.0, 905.0, 360.0], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.12, 0.08, 0.001, -0.0015, -0.02])
@@ -122,3 +122,11 @@ def test_load_bad_file_is_input_error(tmp_path, text, message):
 def test_load_missing_file_is_input_error(tmp_path):
     with pytest.raises(InputError, match="missing"):
         CameraSet.load(tmp_path / "nope.json")
+
+
+def test_rotation_angle_between_two_orientations():
+    Ra = cv2.Rodrigues(np.array([0.3, -0.2, 0.5]))[0]
+    turn = cv2.Rodrigues(np.radians(30.0) * np.array([2.0, 1.0, -2.0]) / 3.0)[0]
+    assert abs(rotation_angle_deg(Ra, turn @ Ra) - 30.0) < 1e-9
+    assert rotation_angle_deg(Ra, Ra) == 0.0
+    assert abs(rotation_angle_deg(np.eye(3), np.diag([-1.0, -1.0, 1.0])) - 180.0) < 1e-9

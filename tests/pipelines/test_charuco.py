@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from db.errors import InputError
-from pipelines.cameras import Camera
+from pipelines.cameras import Camera, rotation_angle_deg
 from pipelines.charuco import BoardDetector, BoardSpec, calibrate_from_videos, detect_board_video
 
 CONTRACT_BOARD = {"type": "charuco", "squares_x": 7, "squares_y": 5, "square_mm": 20.0, "marker_mm": 15.0,
@@ -84,9 +84,6 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = 25.0) -> None
         writer.write(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR))
     writer.release()
 
-
-def rotation_error_deg(Ra, Rb) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
 
 
 # --- BoardSpec ---------------------------------------------------------------------------------
@@ -166,7 +163,7 @@ def test_calibrate_from_rendered_videos_recovers_the_rig(rendered_videos):
     assert result.camera_set.names == ["front", "left", "right"]
     assert result.overall_rms_px < 0.5
     for cam, true in zip(result.camera_set, RIG):
-        assert rotation_error_deg(true.R, cam.R) < 0.5
+        assert rotation_angle_deg(true.R, cam.R) < 0.5
         assert np.linalg.norm(cam.centre_mm - true.centre_mm) < 3.0
         np.testing.assert_allclose(cam.K[:2, :2], K_TRUE[:2, :2], rtol=0.01)
 
@@ -242,7 +239,7 @@ def test_sample_capture_calibration_meets_the_issue_target():
     result = calibrate_from_videos({c: folder / "calibration" / f"{c}.mp4" for c in cameras}, spec)
     for cam in result.camera_set:
         R, t = truth[cam.name]
-        assert rotation_error_deg(R, cam.R) <= 0.2
+        assert rotation_angle_deg(R, cam.R) <= 0.2
         assert np.linalg.norm(cam.centre_mm - (-R.T @ t)) <= 1.0
     assert np.abs(result.camera_set[0].K[:2, 2] - front_pp).max() <= 0.5
 

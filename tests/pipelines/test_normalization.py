@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from db.errors import InputError
 from db.layout import load_layout
+from pipelines.cameras import rotation_angle_deg
 from pipelines.normalization import (
     canonical_from_neutral,
     mirror_face_markers,
@@ -27,9 +28,6 @@ def random_rotation(rng, max_rad: float = np.pi) -> np.ndarray:
     axis /= np.linalg.norm(axis)
     return cv2.Rodrigues(axis * rng.uniform(0, max_rad))[0]
 
-
-def rotation_error_deg(Ra, Rb) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
 
 
 def head_motion(rng, F: int):
@@ -100,7 +98,7 @@ def test_remove_head_motion_recovers_pose_and_shape():
     out = remove_head_motion(world, LAYOUT)
     assert not out.fit_failed.any()
     # 5 rigid markers within ~60 mm of each other, 0.2 mm noise: ~0.25 deg per frame
-    rot_err = [rotation_error_deg(a, b) for a, b in zip(R, out.head_R)]
+    rot_err = [rotation_angle_deg(a, b) for a, b in zip(R, out.head_R)]
     assert np.median(rot_err) < 0.4 and max(rot_err) < 1.0
     # the head origin sits ~100 mm behind the markers: translation error ~ lever arm x rotation error
     assert np.median(np.linalg.norm(out.head_t_mm - t, axis=1)) < 1.0

@@ -17,7 +17,7 @@ from synthesis.evaluation.report import table3_markdown, table3_winners
 from synthesis.evaluation.run import run_evaluation
 from synthesis.evaluation.sentences import RealSentence, real_sentences, rebuild, sentence_timing
 from synthesis.selection import METHODS
-from tests.synthesis.test_animate import fake_database
+from tests.synthesis.fakes import fake_database
 
 SYLLABLES = ("ni", "hao", "ma")
 BOUNDS = (0.2, 0.42, 0.66, 0.9)

@@ -9,7 +9,7 @@ import pytest
 
 from db.c3d_io import read_c3d
 from db.writer import write_database
-from tests.db.test_database import MARKERS, make_database
+from tests.db.fakes import MARKERS, make_database
 from workbench.cli import main
 
 

@@ -12,7 +12,7 @@ from db.records import SentenceRecord
 from db.writer import write_database
 from synthesis.animate import synthesize
 from synthesis.evaluation.sentences import RealSentence, sentence_timing
-from tests.synthesis.test_animate import fake_database
+from tests.synthesis.fakes import fake_database
 from workbench.cli import main
 
 SYLLABLES = ["ni", "hao"]

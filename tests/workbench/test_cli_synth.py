@@ -8,7 +8,7 @@ from praatio import textgrid
 
 from db.writer import write_database
 from synthesis.animation_io import read_animation
-from tests.synthesis.test_animate import fake_database
+from tests.synthesis.fakes import fake_database
 from workbench.cli import main
 
 

@@ -12,7 +12,7 @@ import pytest
 from db.errors import InputError
 from db.writer import write_database
 from tests.conftest import SAMPLE_CAPTURE
-from tests.synthesis.test_animate import fake_database
+from tests.synthesis.fakes import fake_database
 from tests.workbench.gui_capture import no_leaked_widgets  # noqa: F401
 from workbench.session.preview import preview_job
 

@@ -1,0 +1,62 @@
+"""Test-only: a synthetic three-camera rig (the sample's geometry) and planar-target detections of
+it, with known intrinsics, distortion and poses (the calibration tests share them)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pipelines.calibration import CalibrationInput, PlanarTarget
+
+SIZE = (960, 720)
+K_TRUE = np.array([[1000.0, 0.0, 478.0], [0.0, 1003.0, 362.0], [0.0, 0.0, 1.0]])
+DIST_TRUE = np.array([-0.15, 0.12, 0.0008, -0.0005, 0.0])
+GRID = np.array([[i * 30.0, j * 30.0, 0.0] for j in range(6) for i in range(9)])  # 54 corners, 240 x 150 mm
+
+
+def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = target - centre
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return R, -R @ centre
+
+
+def synthetic_rig():
+    face = np.array([0.0, 0.0, 600.0])
+    rig = [(np.eye(3), np.zeros(3))]
+    for side in (-1, 1):
+        rig.append(look_at(np.array([side * 330.0, -20.0, 80.0]), face))
+    return rig
+
+
+def synthetic_input(frames=36, noise_px=0.15, occlude=0.3, seed=0, only=None):
+    """Board poses around the face; each view keeps the corners inside the image, with random
+    occlusion of a band of columns in a fraction ``occlude`` of views.  ``only``: per frame
+    the set of cameras that may see the board (default: front + one side camera)."""
+    rng = np.random.default_rng(seed)
+    rig = synthetic_rig()
+    dets = [{}, {}, {}]
+    poses = {}
+    centre = GRID.mean(0)
+    for f in range(frames):
+        side = 1 + f % 2
+        Rb = cv2.Rodrigues(rng.uniform(-0.7, 0.7, 3) + [0.0, (0.35 if side == 1 else -0.35), 0.0])[0]
+        tb = np.array([rng.uniform(-90, 90), rng.uniform(-70, 70), rng.uniform(520, 700)]) - Rb @ centre
+        poses[f] = (Rb, tb)
+        world = GRID @ Rb.T + tb
+        cams = only(f) if only else (0, side)
+        for c in cams:
+            R, t = rig[c]
+            uv = cv2.projectPoints(world, cv2.Rodrigues(R)[0], t, K_TRUE, DIST_TRUE)[0].reshape(-1, 2)
+            uv += rng.normal(0.0, noise_px, uv.shape)
+            ok = (uv[:, 0] > 5) & (uv[:, 0] < SIZE[0] - 5) & (uv[:, 1] > 5) & (uv[:, 1] < SIZE[1] - 5)
+            if rng.random() < occlude:
+                lo = rng.integers(0, 6)
+                ok &= ~((GRID[:, 0] >= lo * 30.0) & (GRID[:, 0] <= (lo + 3) * 30.0))
+            ids = np.flatnonzero(ok)
+            perm = rng.permutation(len(ids))  # detectors need not report ids in order
+            dets[c][f] = (ids[perm], uv[ids[perm]])
+    inp = CalibrationInput(PlanarTarget(GRID), ("front", "left", "right"), (SIZE,) * 3, tuple(dets))
+    return inp, rig, poses
