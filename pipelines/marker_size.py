@@ -15,8 +15,9 @@ distance.  Markers much larger than that break them.  Measured on the synthetic 
 
 :func:`marker_size_advice` measures the markers on the first frame of one take in every view (the
 detector's median diameter; it under-reads blobs beyond its largest size, so large markers read
-~10-12 px) and, when they are larger than ``LARGE_MARKER_PX``, says how to downscale the videos.
-The build puts that in its report and appends it to an error that stops it.
+~10-12 px) and, when they are larger than ``LARGE_MARKER_PX``, says how to downscale the videos
+(``workbench downscale``, :mod:`pipelines.downscale`).  The build puts that in its report and
+appends it to an error that stops it.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def marker_size_advice(take: Take) -> str | None:
     else:  # a close-up: shrink it until the markers measure about the typical size
         target = 2 * int(round(height * TYPICAL_DIAMETER_PX / max(d for _, d, _ in large) / 2))
     return (f"the markers are larger than the marker steps are tuned for ({cams} across in {take.kind} "
-            f"{take.name}; 5-8 px is right, as in 640x480 video): downscale every video of the capture, "
-            f"calibration included, to {target} lines (ffmpeg -i IN.mp4 -vf scale=-2:{target}:flags=area "
-            "-crf 12 OUT.mp4) and build again")
+            f"{take.name}; 5-8 px is right, as in 640x480 video): make a copy of the capture with every "
+            f"video at {target} lines (workbench downscale CAPTURE CAPTURE-{target} --height {target}) and "
+            "build that")
 

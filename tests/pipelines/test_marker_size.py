@@ -26,12 +26,13 @@ def test_markers_of_the_tuned_size_need_no_advice(tmp_path):
 def test_large_markers_in_hd_video_are_told_to_go_to_the_tuned_height(tmp_path):
     advice = marker_size_advice(take_of(tmp_path, (1280, 720), 13.0, 80.0))
     assert advice is not None and "front ~1" in advice and "unit ba" in advice
-    assert f"to {TUNED_HEIGHT_PX} lines" in advice and f"scale=-2:{TUNED_HEIGHT_PX}" in advice
+    assert f"at {TUNED_HEIGHT_PX} lines" in advice
+    assert f"workbench downscale CAPTURE CAPTURE-{TUNED_HEIGHT_PX}" in advice
 
 
 def test_a_close_up_is_told_how_far_to_shrink(tmp_path):
     advice = marker_size_advice(take_of(tmp_path, (640, 480), 13.0, 80.0))
-    lines = int(re.search(r"to (\d+) lines", advice).group(1))
+    lines = int(re.search(r"at (\d+) lines", advice).group(1))
     assert 180 <= lines <= 360 and lines % 2 == 0  # about 6 px markers, an even height for x264
 
 

@@ -1,0 +1,43 @@
+"""``workbench downscale CAPTURE OUT``: the capture with its videos at 480 lines (HD video)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from db.parallel import default_jobs
+
+NAME = "downscale"
+HELP = "copy a capture with its videos scaled down (HD video: markers larger than the marker steps expect)"
+DESCRIPTION = (
+    "Writes a copy of a capture folder whose videos taller than --height lines (calibration, units, "
+    "sentences) are scaled to that height; every other file is copied, the work folder is not.  The marker "
+    "steps are tuned for markers 5-8 px across, as in 640x480 video; workbench build says when a capture's "
+    "markers are larger and that this command is the way to build it."
+)
+
+
+def register(p) -> None:
+    p.add_argument("capture", type=Path, help="the capture folder (holds capture.toml)")
+    p.add_argument("out", type=Path, help="the folder to write (must not exist or be empty, unless --force)")
+    p.add_argument("--height", type=int, default=480, help="video height in lines (default 480)")
+    p.add_argument("--force", action="store_true", help="replace OUT if it exists and is not empty")
+    p.add_argument("--jobs", type=int, default=default_jobs(),
+                   help=f"worker processes (default: one per CPU core, {default_jobs()} here)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    from db.errors import InputError
+    from pipelines.downscale import downscale_capture
+    from workbench.progress_cli import TqdmProgress
+
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be at least 1 (got {args.jobs})")
+    progress = TqdmProgress(disable=args.quiet)
+    try:
+        converted = downscale_capture(args.capture, args.out, args.height, args.force, args.jobs, progress)
+    finally:
+        progress.close()
+    print(f"wrote {args.out}: {len(converted)} videos scaled to {args.height} lines, the other files copied; "
+          f"build it with: workbench build {args.out} -o DB.h5")
+    return 0
