@@ -237,7 +237,7 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
         grouping_csv = capture.root / GROUPING_FILE  # the operator's grouping, saved by the GUI editor
     grouping = read_grouping_csv(grouping_csv) if grouping_csv else default_grouping()
 
-    advice = marker_size_advice(takes[0]) if takes else None
+    advice = marker_size_advice(takes[0], capture.root) if takes else None
     try:
         report = _build(capture, unit_takes, takes, grouping, Path(work_dir) if work_dir else None, out_db,
                         settings, progress)

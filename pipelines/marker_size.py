@@ -22,6 +22,8 @@ appends it to an error that stops it.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from pipelines.capture import Take
@@ -37,9 +39,9 @@ TUNED_HEIGHT_PX = 480
 MIN_MEASURED = 10
 
 
-def marker_size_advice(take: Take) -> str | None:
+def marker_size_advice(take: Take, capture_root: Path | None = None) -> str | None:
     """One sentence for the operator when ``take``'s markers are too large in some view (see the
-    module docstring), else None."""
+    module docstring), else None; the command it gives names ``capture_root`` (default: CAPTURE)."""
     large = []
     for cam, video in take.videos.items():
         gray = read_frame(video, 0)
@@ -49,6 +51,7 @@ def marker_size_advice(take: Take) -> str | None:
     if not large:
         return None
     cams = ", ".join(f"{cam} ~{d:.0f} px" for cam, d, _ in large)
+    src = "CAPTURE" if capture_root is None else str(capture_root)
     height = max(shape[0] for _, _, shape in large)
     if height > TUNED_HEIGHT_PX:
         target = TUNED_HEIGHT_PX  # the size the thresholds were measured at (the reading under-reads)
@@ -56,6 +59,6 @@ def marker_size_advice(take: Take) -> str | None:
         target = 2 * int(round(height * TYPICAL_DIAMETER_PX / max(d for _, d, _ in large) / 2))
     return (f"the markers are larger than the marker steps are tuned for ({cams} across in {take.kind} "
             f"{take.name}; 5-8 px is right, as in 640x480 video): make a copy of the capture with every "
-            f"video at {target} lines (workbench downscale CAPTURE CAPTURE-{target} --height {target}) and "
+            f"video at {target} lines (workbench downscale {src} {src}-{target} --height {target}) and "
             "build that")
 

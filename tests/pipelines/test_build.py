@@ -221,7 +221,7 @@ def test_an_error_that_stops_the_build_carries_the_marker_size_advice(tmp_path, 
     unit = next((root / "units").iterdir())
     for cam in ("front", "left", "right"):
         shutil.copy(unit / f"{cam}.mp4", root / "calibration" / f"{cam}.mp4")
-    monkeypatch.setattr(build, "marker_size_advice", lambda take: "downscale the videos to 480 lines")
+    monkeypatch.setattr(build, "marker_size_advice", lambda take, root: "downscale the videos to 480 lines")
     assert run_cli(root, "-o", tmp_path / "x.h5") == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert err.startswith("error: ") and "board" in err and err.endswith("; downscale the videos to 480 lines")

@@ -24,10 +24,10 @@ def test_markers_of_the_tuned_size_need_no_advice(tmp_path):
 
 
 def test_large_markers_in_hd_video_are_told_to_go_to_the_tuned_height(tmp_path):
-    advice = marker_size_advice(take_of(tmp_path, (1280, 720), 13.0, 80.0))
+    advice = marker_size_advice(take_of(tmp_path, (1280, 720), 13.0, 80.0), tmp_path / "S01")
     assert advice is not None and "front ~1" in advice and "unit ba" in advice
     assert f"at {TUNED_HEIGHT_PX} lines" in advice
-    assert f"workbench downscale CAPTURE CAPTURE-{TUNED_HEIGHT_PX}" in advice
+    assert f"workbench downscale {tmp_path / 'S01'} {tmp_path / 'S01'}-{TUNED_HEIGHT_PX}" in advice
 
 
 def test_a_close_up_is_told_how_far_to_shrink(tmp_path):
