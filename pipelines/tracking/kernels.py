@@ -159,11 +159,7 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
         if not np.hypot(u - uv[i, 0], v - uv[i, 1]) <= max_shift:
             u, v = uv[i, 0], uv[i, 1]
             _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, buf)
-            sp = _centre(buf, w)
-            st = 0.0
-            for k in range(pp):
-                st += w[k] * t0[i, k] * t0[i, k]
-            r = _ncc_residual(buf, sp, t0[i], np.sqrt(st), w)
+            r = _ncc_residual(buf, _centre(buf, w), t0[i], st, w)
         pos[i, 0], pos[i, 1], res[i] = u, v, r
     return pos, res
 
