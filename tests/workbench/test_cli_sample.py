@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from db.parallel import default_jobs
 from workbench import cli
 from workbench.commands import sample as sample_cmd
 
@@ -55,7 +56,8 @@ def test_units_all_resolves_to_the_105_units(tmp_path, captured):
     assert cli.main(["sample", str(tmp_path / "out"), "--units", "all", "--quiet"]) == 0
     (request,) = captured
     assert len(request.units) == 105 and len(set(request.units)) == 105
-    assert request.jobs == 2 and request.size_px == (640, 480) and request.fps == 25.0
+    # --jobs defaults to one worker per CPU core (it was 2 whatever the machine)
+    assert request.jobs == default_jobs() and request.size_px == (640, 480) and request.fps == 25.0
 
 
 def test_default_units_cover_every_consonant_class(tmp_path, captured):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from db.parallel import default_jobs
+from workbench.commands._options import add_jobs_argument
 
 NAME = "build"
 HELP = "calibrate, label, track, triangulate and normalize a capture, and write the viseme database"
@@ -22,9 +22,7 @@ def register(p) -> None:
     p.add_argument("capture", type=Path, help="the capture folder (holds capture.toml)")
     p.add_argument("-o", "--output", type=Path, required=True, help="the database to write (.h5)")
     p.add_argument("--work", type=Path, default=None, help="working folder (default: CAPTURE/work)")
-    p.add_argument("--jobs", type=int, default=default_jobs(),
-                   help="worker processes for the calibration videos and the takes (default: one per CPU "
-                        f"core, {default_jobs()} here; 1 runs everything in this process)")
+    add_jobs_argument(p, "the calibration videos and the takes")
     p.add_argument("--units", default=None, help="comma-separated units to build (default: all)")
     p.add_argument("--tracker", choices=["ssd", "lk"], default="ssd",
                    help="2D tracker: ssd (SSD block matching, eq. 1, sub-pixel and drift-free; default) or "
@@ -43,8 +41,6 @@ def run(args) -> int:
     from pipelines.take_steps import TrackerSettings
     from workbench.progress_cli import TqdmProgress
 
-    if args.jobs < 1:
-        raise InputError(f"--jobs must be at least 1 (got {args.jobs})")
     if args.output.suffix not in (".h5", ".hdf5"):
         raise InputError(f"the database name {args.output} should end in .h5")
     settings = BuildSettings(tracker=TrackerSettings(args.tracker), scale_normalization=args.scale,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from db.parallel import default_jobs
+from workbench.commands._options import add_jobs_argument
 
 NAME = "downscale"
 HELP = "copy a capture with its videos scaled down (HD video: markers larger than the marker steps expect)"
@@ -21,18 +21,14 @@ def register(p) -> None:
     p.add_argument("out", type=Path, help="the folder to write (must not exist or be empty, unless --force)")
     p.add_argument("--height", type=int, default=480, help="video height in lines (default 480)")
     p.add_argument("--force", action="store_true", help="replace OUT if it exists and is not empty")
-    p.add_argument("--jobs", type=int, default=default_jobs(),
-                   help=f"worker processes (default: one per CPU core, {default_jobs()} here)")
+    add_jobs_argument(p, "converting the videos")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
-    from db.errors import InputError
     from pipelines.downscale import downscale_capture
     from workbench.progress_cli import TqdmProgress
 
-    if args.jobs < 1:
-        raise InputError(f"--jobs must be at least 1 (got {args.jobs})")
     progress = TqdmProgress(disable=args.quiet)
     try:
         converted = downscale_capture(args.capture, args.out, args.height, args.force, args.jobs, progress)

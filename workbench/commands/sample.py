@@ -9,10 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from db.errors import InputError
-from db.parallel import default_jobs
 from pipelines.synthetic.generate import SampleRequest, generate_capture, resolve_units
 from pipelines.synthetic.presets import PRESETS, get_preset
 from pipelines.synthetic.rig import parse_size
+from workbench.commands._options import add_jobs_argument
 from workbench.progress_cli import TqdmProgress
 
 NAME = "sample"
@@ -34,8 +34,7 @@ def register(parser) -> None:
     parser.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
     parser.add_argument("--preset", default="sample", choices=sorted(PRESETS), help="named defaults")
     parser.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists and is not empty")
-    parser.add_argument("--jobs", type=int, default=default_jobs(), metavar="N",
-                        help=f"worker processes (default: one per CPU core, {default_jobs()} here)")
+    add_jobs_argument(parser, "rendering the takes")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -46,8 +45,6 @@ def run(args) -> int:
         raise InputError(f"bad --fps {args.fps}: the frame rate must be positive (e.g. 25)")
     if args.sentences is not None and args.sentences < 0:
         raise InputError(f"bad --sentences {args.sentences}: give 0 or more")
-    if args.jobs < 1:
-        raise InputError(f"bad --jobs {args.jobs}: give 1 or more worker processes")
     request = SampleRequest(
         out_dir=Path(args.out_dir), units=resolve_units(args.units, preset),
         sentences=preset.sentences if args.sentences is None else args.sentences,
