@@ -14,6 +14,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from db.errors import InputError
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -45,6 +47,14 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+def check_replaceable(target: str | os.PathLike, force: bool) -> None:
+    """InputError unless ``target`` is absent or an empty folder, or ``force`` allows replacing it
+    (the check before :func:`atomic_dir` writes a folder the operator may have filled)."""
+    target = Path(target)
+    if target.exists() and (not target.is_dir() or any(target.iterdir())) and not force:
+        raise InputError(f"{target} exists and is not empty: choose another folder or pass --force to replace it")
 
 
 @contextlib.contextmanager

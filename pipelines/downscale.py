@@ -15,7 +15,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from db.atomic import atomic_dir
+from db.atomic import atomic_dir, check_replaceable
 from db.errors import InputError
 from db.parallel import run_jobs
 from db.progress import Progress, silent
@@ -40,8 +40,7 @@ def downscale_capture(src: str | Path, dst: str | Path, height_px: int = TUNED_H
         raise InputError(f"height {height_px} lines: give an even number of at least 16 (e.g. 480)")
     if dst.resolve() == src.resolve() or src.resolve() in dst.resolve().parents:
         raise InputError(f"{dst} is {src} or inside it: choose a folder beside the capture")
-    if dst.exists() and (not dst.is_dir() or any(dst.iterdir())) and not force:
-        raise InputError(f"{dst} exists and is not empty: choose another folder or pass --force to replace it")
+    check_replaceable(dst, force)
     videos = [v for take in [capture.calibration, *capture.units.values(), *capture.sentences.values()]
               for v in take.videos.values()]
     tall = {Path(v).resolve() for v in videos if probe_video(v).size_px[1] > height_px}

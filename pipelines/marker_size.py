@@ -46,8 +46,9 @@ def marker_size_advice(take: Take, capture_root: Path | None = None) -> str | No
     for cam, video in take.videos.items():
         gray = read_frame(video, 0)
         d = detect_markers(gray).diameter_px
-        if len(d) >= MIN_MEASURED and np.median(d) > LARGE_MARKER_PX:
-            large.append((cam, float(np.median(d)), gray.shape))
+        median = float(np.median(d)) if len(d) >= MIN_MEASURED else 0.0
+        if median > LARGE_MARKER_PX:
+            large.append((cam, median, gray.shape))
     if not large:
         return None
     cams = ", ".join(f"{cam} ~{d:.0f} px" for cam, d, _ in large)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from db.atomic import atomic_dir
+from db.atomic import atomic_dir, check_replaceable
 from db.errors import InputError
 from db.layout import DEFAULT_LAYOUT, load_layout
 from db.phones import nearest_syllables, normalize_syllable, phone
@@ -143,8 +143,7 @@ def generate_capture(request: SampleRequest, progress: Progress = silent) -> Pat
     out = Path(request.out_dir)
     if request.fps <= 0:
         raise InputError(f"bad --fps {request.fps}: the frame rate must be positive (e.g. 25)")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not request.force:
-        raise InputError(f"{out} exists and is not empty: choose another folder or pass --force to replace it")
+    check_replaceable(out, request.force)
     layout = load_layout(DEFAULT_LAYOUT)
     progress("building the synthetic speaker", 0, 1)
     speaker = Speaker(layout, seed=request.seed)
