@@ -39,7 +39,7 @@ REDETECT_CONFIDENCE = 0.5
 #: unseen, then every REACQUIRE_EVERY frames (a long-hidden marker costs little).
 REACQUIRE_EVERY_FRAME_FOR = 4
 REACQUIRE_EVERY = 3
-#: Re-detection (the detector run around the lost markers, ~3 ms a frame) looks for a marker every
+#: Re-detection (the detector run around the lost markers, ~1.8 ms a call) looks for a marker every
 #: frame for its first REDETECT_EVERY_FRAME_FOR unseen frames, then on every REDETECT_EVERY-th frame
 #: of the run (one phase for all markers, so the frames between cost nothing).  On the sample's build
 #: 2 of 3 look-ups were of markers unseen longer (an inner-lip disc hidden while the lips are closed,
