@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_tracking.py                 # synthetic blob video (56 markers)
     .venv/bin/python bench/bench_tracking.py sample_videos   # a capture folder with truth.h5 beside it
+    .venv/bin/python bench/bench_tracking.py HD_CAPTURE --work-height 480   # HD, as the build tracks it
 
 For every tracker (SSD paper mode = eq. 1, SSD production, OpenCV LK): the 2D error against truth
 (median and 95th percentile over every frame and marker the truth says is visible, px; NaN outputs
@@ -13,6 +14,10 @@ On a capture folder SSD production runs twice: without guide groups, and with th
 the build passes (:func:`pipelines.tracking.guides.lip_guide_groups` of the layout's marker names, as
 ``pipelines.take_steps.track_take`` does), so the second row measures what the build runs.  The load
 average (/proc/loadavg) is printed beside the figures: the machine is shared.
+
+``--work-height N``: the trackers see the frames shrunk to N lines (:mod:`pipelines.working_scale`, as
+the build does for HD video with large markers); errors are still measured in the video's own pixels,
+and decoding alone is still decoding at full resolution (the shrinking is the tracker's cost).
 
 Every timed run starts with :func:`pipelines.video.clear_probe_cache`: a tracking run probes its
 video (frame count, size), and a probe remembered from the previous repeat would make the figure
@@ -77,9 +82,11 @@ def load_average() -> str:
     return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").is_file() else "n/a"
 
 
-def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[str] | None = None) -> None:
+def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[str] | None = None,
+        work_height_px: int | None = None) -> None:
     """``videos``: (path, truth uv (F, K, 2), visible (F, K)) each; ``marker_names`` (K,) layout names
-    (None: no guide groups, the rows that want them are skipped)."""
+    (None: no guide groups, the rows that want them are skipped); ``work_height_px``: the trackers'
+    working height (None = as recorded)."""
     groups = None if marker_names is None else lip_guide_groups(marker_names)
     dec = [decode_fps(p) for p, _, _ in videos]
     frames = [len(t) for _, t, _ in videos]
@@ -98,7 +105,8 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[st
             for _ in range(REPEATS):
                 clear_probe_cache()  # honest: the video is probed in every timed run
                 t0 = time.perf_counter()
-                track = tracker.track(path, start, guide_groups=groups if guided else None)
+                track = tracker.track(path, start, guide_groups=groups if guided else None,
+                                      work_height_px=work_height_px)
                 best = min(best, time.perf_counter() - t0)
             seconds += best
             n = min(len(track.uv_px), len(truth))
@@ -145,8 +153,14 @@ def capture_videos(capture: Path, max_units: int = 8) -> tuple[list[tuple[Path, 
 
 
 def main() -> None:
-    if len(sys.argv) > 1:
-        run(*capture_videos(Path(sys.argv[1])))
+    args = sys.argv[1:]
+    work_height = None
+    if "--work-height" in args:
+        i = args.index("--work-height")
+        work_height = int(args[i + 1])
+        del args[i:i + 2]
+    if args:
+        run(*capture_videos(Path(args[0])), work_height_px=work_height)
         return
     with tempfile.TemporaryDirectory() as tmp:
         videos = blob_videos(Path(tmp))
@@ -154,7 +168,7 @@ def main() -> None:
                                                "occlusion (12 markers, one hidden 20 frames)",
                                                "close pass (two markers 5 px apart)")):
             print(f"\n== {what}")
-            run([(path, *videos[[v[0] for v in videos].index(path)][1:])])
+            run([(path, *videos[[v[0] for v in videos].index(path)][1:])], work_height_px=work_height)
 
 
 if __name__ == "__main__":

@@ -54,10 +54,11 @@ def gaps(track: Track2D) -> list[tuple[int, int, int]]:
 
 
 def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np.ndarray | None = None,
-             markers: list[int] | tuple[int, ...] | None = None) -> Track2D:
+             markers: list[int] | tuple[int, ...] | None = None, work_height_px: int | None = None) -> Track2D:
     """``forward`` (a forward run) with its gaps tracked backward (see the module docstring); only the
-    gaps of ``markers`` (indices; None = every marker's).  Returns a new :class:`Track2D`; ``forward``
-    itself when there is no gap to fill."""
+    gaps of ``markers`` (indices; None = every marker's); the backward runs on frames of
+    ``work_height_px`` lines, as the forward run (:mod:`pipelines.working_scale`).  Returns a new
+    :class:`Track2D`; ``forward`` itself when there is no gap to fill."""
     found = gaps(forward)
     if markers is not None:
         wanted = {int(m) for m in markers}
@@ -76,7 +77,8 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, guide_groups: np
         seed = np.where(seen[end][:, None], forward.uv_px[end], np.nan)
         stop = min(a for _, a, _ in mine)
         back = tracker.track(video_path, seed, start_frame=forward.first_frame + end, direction=-1,
-                             stop_frame=forward.first_frame + stop - 1, guide_groups=guide_groups)
+                             stop_frame=forward.first_frame + stop - 1, guide_groups=guide_groups,
+                             work_height_px=work_height_px)
         for k, a, b in mine:
             rows = np.arange(a, b)
             rows = rows[back.seen[rows - stop, k]]
@@ -99,7 +101,8 @@ def track_filled(tracker, video_path: str | Path, start_uv_px: np.ndarray, guide
     LK is the plain comparison tracker and a backward run has no forward fill: both are returned as run."""
     result = tracker.track(video_path, start_uv_px, guide_groups=guide_groups, **track_args)
     if track_args.get("direction", 1) > 0 and getattr(tracker, "name", "") == "ssd":
-        result = backfill(tracker, video_path, result, guide_groups, markers=markers)
+        result = backfill(tracker, video_path, result, guide_groups, markers=markers,
+                          work_height_px=track_args.get("work_height_px"))
     return result
 
 

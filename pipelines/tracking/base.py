@@ -20,6 +20,7 @@ import numpy as np
 from db.errors import InputError
 from db.progress import Progress, silent
 from pipelines.video import iter_frames, probe_video
+from pipelines.working_scale import WorkingScale
 
 #: Frames decoded per seek when tracking backward (memory: this many frames at once, not the video).
 BACKWARD_CHUNK_FRAMES = 32
@@ -84,13 +85,16 @@ class Tracker(Protocol):
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None,
+              work_height_px: int | None = None) -> Track2D:
         """Track from ``start_uv_px (K, 2)`` (NaN = no start for that marker) at ``start_frame`` in
         ``direction`` (+1 forward, -1 backward) until ``stop_frame`` (exclusive, None = video end).
         ``guide_groups (K,) int``: which markers may carry an unseen one's prediction
         (:mod:`pipelines.tracking.guides`; None = any).  ``expected_uv_px (K, 2)``: where a marker
         without a start is expected on the start frame (NaN = nowhere); a tracker may look for it there
-        as it moves and report it once found (None = none)."""
+        as it moves and report it once found (None = none).  ``work_height_px``: track on frames shrunk
+        to that many lines when the video is taller (:mod:`pipelines.working_scale`; positions in and
+        out stay in the video's own pixels; None = as recorded)."""
         ...
 
 
@@ -150,19 +154,40 @@ def check_request(video_path: str | Path, start_uv_px: np.ndarray, start_frame: 
     return uv, FrameRange(int(start_frame), stop, direction)
 
 
-def stream_frames(video_path: str | Path, frames: FrameRange) -> Iterator[tuple[int, np.ndarray]]:
-    """Yield ``(frame index, gray (H, W) uint8)`` in visiting order.  Forward streams one frame at a
-    time; backward decodes chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+def working_scale(video_path: str | Path, work_height_px: int | None) -> WorkingScale:
+    """How a tracker sees the frames of ``video_path``: shrunk to ``work_height_px`` lines when they are
+    taller (:mod:`pipelines.working_scale`; None = as recorded)."""
+    return WorkingScale.for_height(probe_video(video_path).size_px, work_height_px)
+
+
+def in_video_pixels(track: Track2D, scale: WorkingScale) -> Track2D:
+    """``track``, made on working frames (``scale``), in the video's own pixels (in place): positions
+    and the measured marker diameter converted, the working size recorded in ``settings["work_px"]``."""
+    if scale.identity:
+        return track
+    track.uv_px[...] = scale.to_full(track.uv_px)
+    if track.settings.get("marker_diameter_px") is not None:
+        track.settings["marker_diameter_px"] = float(track.settings["marker_diameter_px"]) * scale.length_factor
+    track.settings["work_px"] = list(scale.work_px)
+    return track
+
+
+def stream_frames(video_path: str | Path, frames: FrameRange,
+                  scale: WorkingScale | None = None) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
+    (None: as recorded).  Forward streams one frame at a time; backward decodes chunks of
+    :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
         for i, gray in enumerate(islice(iter_frames(video_path, start=idx[0]), len(idx))):
-            yield idx[0] + i, gray
+            yield idx[0] + i, shrink(gray)
         return
     hi = idx[0]
     lo_end = idx[-1]
     while hi >= lo_end:
         lo = max(hi - BACKWARD_CHUNK_FRAMES + 1, lo_end)
-        chunk = list(islice(iter_frames(video_path, start=lo), hi - lo + 1))
+        chunk = [shrink(g) for g in islice(iter_frames(video_path, start=lo), hi - lo + 1)]
         if len(chunk) != hi - lo + 1:
             raise InputError(f"video {video_path} ends before frame {hi}: the file may be truncated; record it again")
         for i in range(len(chunk) - 1, -1, -1):

@@ -18,7 +18,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
-from pipelines.tracking.base import Track2D, TrackStatus, check_request, stream_frames
+from pipelines.tracking.base import Track2D, TrackStatus, check_request, in_video_pixels, stream_frames, working_scale
 
 #: Default LK window, px (square) and pyramid levels above the full resolution.
 DEFAULT_WIN_PX = 15
@@ -58,17 +58,20 @@ class LKTracker:
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None,
+              work_height_px: int | None = None) -> Track2D:
         """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` and
         ``expected_uv_px`` are accepted and unused: LK does not predict unseen markers)."""
         uv, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
+        scale = working_scale(video_path, work_height_px)
+        uv = scale.to_work(uv)
         out = Track2D.empty(len(frames), len(uv), frames.first_frame, self.settings)
         seeded = np.isfinite(uv).all(axis=1)
         status = np.where(seeded, TrackStatus.SEED, TrackStatus.NONE).astype(np.uint8)
         conf = seeded.astype(np.float64)
         prev = None
         stage = f"tracking {Path(video_path).name}"
-        for done, (index, gray) in enumerate(stream_frames(video_path, frames), start=1):
+        for done, (index, gray) in enumerate(stream_frames(video_path, frames, scale), start=1):
             if prev is not None:
                 alive = np.flatnonzero(np.isfinite(uv).all(axis=1))
                 new_uv = np.full_like(uv, np.nan)
@@ -90,4 +93,4 @@ class LKTracker:
             prev = gray
             if done % PROGRESS_EVERY == 0 or done == len(frames):
                 progress(stage, done, len(frames))
-        return out
+        return in_video_pixels(out, scale)

@@ -47,7 +47,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
-from pipelines.tracking.base import Track2D, check_request, stream_frames
+from pipelines.tracking.base import Track2D, check_request, in_video_pixels, stream_frames, working_scale
 from pipelines.tracking.guides import check_guide_groups
 from pipelines.tracking.ssd_params import match_confidence
 from pipelines.tracking.ssd_run import Run, check_complete
@@ -109,7 +109,8 @@ class SSDTracker:
 
     def track(self, video_path: str | Path, start_uv_px: np.ndarray, start_frame: int = 0,
               direction: int = 1, progress: Progress = silent, stop_frame: int | None = None,
-              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None) -> Track2D:
+              guide_groups: np.ndarray | None = None, expected_uv_px: np.ndarray | None = None,
+              work_height_px: int | None = None) -> Track2D:
         """Track ``start_uv_px (K, 2)`` (NaN = no start) from ``start_frame`` in ``direction`` up to
         ``stop_frame`` (exclusive; None = the end, or frame 0 backward).  ``guide_groups (K,) int``
         (:mod:`pipelines.tracking.guides`, e.g. ``lip_guide_groups(names)``): an unseen marker's
@@ -117,18 +118,25 @@ class SSDTracker:
         ``expected_uv_px (K, 2)``: where a marker without a start is expected on the start frame (NaN =
         nowhere; labeling pass 2's template, for a marker it could not name in this view): it starts
         OCCLUDED there, its prediction moves with its guides, and re-detection (``redetect``) reports it
-        once a marker-like blob shows there (the blob's look becomes its template).  Returns a
-        :class:`Track2D`."""
+        once a marker-like blob shows there (the blob's look becomes its template).
+        ``work_height_px``: track on frames shrunk to that many lines when the video is taller
+        (:mod:`pipelines.working_scale`: the mask, search block and thresholds are tuned for 5-8 px
+        markers; positions in and out, and ``marker_diameter_px``, stay in the video's own pixels).
+        Returns a :class:`Track2D`."""
         uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         groups = check_guide_groups(guide_groups, len(uv0))
         expect = check_expected(expected_uv_px, uv0)
         out = Track2D.empty(len(frames), len(uv0), frames.first_frame, self.settings)
         if not np.isfinite(uv0).all(axis=1).any():
             return out  # NaN in, NaN out: nothing to follow in this view
-        run = Run(self, uv0, groups, expect if self.options["redetect"] else None)
+        scale = working_scale(video_path, work_height_px)
+        expect = None if expect is None or not self.options["redetect"] else scale.to_work(expect)
+        run = Run(self, scale.to_work(uv0), groups, expect)
+        if self.marker_diameter_px is not None:
+            run.given_diameter_px = self.marker_diameter_px / scale.length_factor
         stage = f"tracking {Path(video_path).name}"
         done = 0
-        for index, gray in stream_frames(video_path, frames):
+        for index, gray in stream_frames(video_path, frames, scale):
             row = index - frames.first_frame
             if done == 0:
                 run.seed(gray)
@@ -140,7 +148,7 @@ class SSDTracker:
                 progress(stage, done, len(frames))
         out.settings["marker_diameter_px"] = float(run.diameter)
         check_complete(out, frames, video_path, done)
-        return out
+        return in_video_pixels(out, scale)
 
 
 __all__ = ["DEFAULT_MASK_PX", "DEFAULT_SEARCH_PX", "SSDTracker", "match_confidence"]

@@ -78,6 +78,7 @@ class Run:
     def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray, expected: np.ndarray | None = None):
         self.t = tracker
         self.o = tracker.options
+        self.given_diameter_px = tracker.marker_diameter_px  # in working px (None: measured on the seed)
         self.half = tracker.mask_px // 2
         self.search_half = tracker.search_px // 2
         self.has_seed = np.isfinite(uv0).all(axis=1)
@@ -110,7 +111,7 @@ class Run:
         self.prev_gray = gray
         view = pt.FrameView(gray, self.uv, self._margin())
         s = self.has_seed
-        diam = self.t.marker_diameter_px
+        diam = self.given_diameter_px
         if diam is None:
             diam = float(np.nanmedian(pt.estimate_diameter(view, self.uv[s])))
         self.diameter = float(np.clip(diam, 2.0, 4.0 * self.half))

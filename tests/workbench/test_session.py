@@ -197,7 +197,7 @@ class GapThenFound:
         self.calls: list[tuple[int, int, int | None]] = []
 
     def track(self, video_path, start_uv_px, start_frame=0, direction=1, progress=None, stop_frame=None,
-              guide_groups=None, expected_uv_px=None):
+              guide_groups=None, expected_uv_px=None, work_height_px=None):
         from pipelines.tracking import Track2D, TrackStatus
 
         self.calls.append((start_frame, direction, stop_frame))

@@ -1,0 +1,102 @@
+"""pipelines.working_scale and the trackers' ``work_height_px``: the marker steps run on shrunk frames
+and everything comes back in the video's own pixels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipelines.cameras import Camera, CameraSet
+from pipelines.detection import detect_markers
+from pipelines.tracking import LKTracker, SSDTracker
+from pipelines.video import read_frame
+from pipelines.working_scale import WorkingScale, working_cameras
+from tests.pipelines.blobvideo import wandering_scene, write_blob_video
+
+HD = WorkingScale.for_height((1920, 1080), 480)
+
+
+def test_the_working_size_keeps_the_aspect_and_leaves_small_video_alone():
+    assert HD.work_px == (853, 480) and not HD.identity
+    assert WorkingScale.for_height((640, 480), 480).identity
+    assert WorkingScale.for_height((640, 480), None).identity
+    assert WorkingScale.for_height((640, 480), 720).identity  # never enlarged
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-10, 2000), st.floats(-10, 1200))
+def test_to_work_and_to_full_are_inverse(u, v):
+    uv = np.array([[u, v]])
+    assert np.allclose(HD.to_full(HD.to_work(uv)), uv)
+
+
+def test_nan_stays_nan():
+    assert np.isnan(HD.to_full(np.full((2, 2), np.nan))).all()
+
+
+def test_pixel_centres_follow_the_area_average():
+    """A bright 9x9 square (an integer number of 3x3 blocks) keeps its centre through a 3x shrink."""
+    img = np.zeros((90, 120), np.uint8)
+    img[30:39, 60:69] = 255  # centre (64, 34) in full px
+    scale = WorkingScale.for_height((120, 90), 30)
+    small = scale.frame(img).astype(float)
+    ys, xs = np.mgrid[:small.shape[0], :small.shape[1]]
+    centre = np.array([(xs * small).sum(), (ys * small).sum()]) / small.sum()
+    assert np.allclose(scale.to_full(centre), [64.0, 34.0], atol=1e-9)
+
+
+def test_a_working_camera_projects_where_the_full_camera_does():
+    cam = Camera("front", [[1400.0, 0.5, 955.0], [0, 1390.0, 545.0], [0, 0, 1]], [0.05, -0.1, 0.001, 0.002, 0.0],
+                 np.eye(3), [0.0, 0.0, 0.0], (1920, 1080))
+    xyz = np.random.default_rng(0).uniform([-60, -60, 500], [60, 60, 700], (50, 3))
+    work = HD.camera(cam)
+    assert work.size_px == HD.work_px
+    assert np.allclose(HD.to_full(work.project(xyz)), cam.project(xyz), atol=1e-9)
+    cams = working_cameras(CameraSet((cam,)), {"front": HD})
+    assert np.allclose(cams[0].K, work.K)
+
+
+@pytest.fixture(scope="module")
+def hd_video(tmp_path_factory):
+    """1280x720 video with 13 px markers (what 720p recordings of the paper's layout look like)."""
+    scene = wandering_scene(30, grid=(6, 4), spacing_px=90.0, amplitude_px=12.0, size_px=(1280, 720), seed=5,
+                            diameter_px=13.0)
+    return write_blob_video(tmp_path_factory.mktemp("hd") / "hd.mp4", scene, noise_std=2.0), scene
+
+
+def test_detections_on_the_shrunk_frame_land_on_the_markers_in_full_pixels(hd_video):
+    path, scene = hd_video
+    scale = WorkingScale.for_height((1280, 720), 480)
+    det = detect_markers(scale.frame(read_frame(path, 0)))
+    uv = scale.to_full(det.uv_px)
+    d = np.linalg.norm(uv[:, None] - scene.uv_px[0][None], axis=-1).min(axis=1)
+    assert len(det) == len(scene.uv_px[0]) and np.median(d) < 0.15 and d.max() < 0.5
+
+
+@pytest.mark.parametrize("make, median_px, p95_px", [(SSDTracker, 0.2, 0.6), (LKTracker, 0.35, 0.8)])
+def test_tracks_made_on_shrunk_frames_are_in_the_videos_pixels(hd_video, make, median_px, p95_px):
+    """Measured: SSD 0.13 / 0.31 px, LK 0.26 / 0.48 px (full-resolution px; a working pixel is 1.5 of
+    them).  On these isolated blobs the full frames do as well; on the face they do not (133 swaps at
+    1080p: docs/benchmarks.md)."""
+    path, scene = hd_video
+    track = make().track(path, scene.uv_px[0], work_height_px=480)
+    err = np.linalg.norm(track.uv_px - scene.uv_px[:len(track.uv_px)], axis=-1)
+    assert np.isfinite(err).mean() > 0.95
+    assert np.nanmedian(err) < median_px and np.nanpercentile(err, 95) < p95_px
+    assert track.settings["work_px"] == [853, 480]
+
+
+def test_the_measured_diameter_is_reported_in_the_videos_pixels(hd_video):
+    path, scene = hd_video
+    track = SSDTracker().track(path, scene.uv_px[0], work_height_px=480, stop_frame=3)
+    assert 9.0 < track.settings["marker_diameter_px"] < 15.0  # the 13 px disc, not its 8.7 px working size
+
+
+def test_a_backward_run_on_shrunk_frames_agrees_with_the_truth(hd_video):
+    path, scene = hd_video
+    last = len(scene.uv_px) - 1
+    track = SSDTracker().track(path, scene.uv_px[last], start_frame=last, direction=-1, work_height_px=480)
+    err = np.linalg.norm(track.uv_px - scene.uv_px[track.frames], axis=-1)
+    assert np.nanmedian(err) < 0.2
