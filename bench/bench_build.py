@@ -52,12 +52,12 @@ def decode_seconds(capture: Path) -> float:
     return time.perf_counter() - t
 
 
-def measure(capture: Path, jobs: int, tracker: str) -> dict:
+def measure(capture: Path, jobs: int, tracker: str, work_height: int | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "S.h5"
         t = time.perf_counter()
         run_build(capture, out, work_dir=Path(tmp) / "work",
-                  settings=BuildSettings(tracker=TrackerSettings(tracker), jobs=jobs))
+                  settings=BuildSettings(tracker=TrackerSettings(tracker), jobs=jobs, work_height_px=work_height))
         build_s = time.perf_counter() - t
         db = read_database(out)
     errs, nan_visible, visible2, swaps, measured, rigid_dev = [], 0, 0, 0, 0, []
@@ -118,10 +118,13 @@ def main() -> None:
     ap.add_argument("captures", nargs="*", type=Path, default=[ROOT / "sample_videos"])
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--tracker", default="ssd", choices=["ssd", "lk"])
+    ap.add_argument("--work-height", type=int, default=None,
+                    help="the build's --work-height (default: chosen from the markers' size; 0 = as recorded)")
     args = ap.parse_args()
     for capture in args.captures:
-        m = measure(capture, args.jobs, args.tracker)
-        print(f"capture {capture} (tracker {args.tracker}, jobs {args.jobs})")
+        m = measure(capture, args.jobs, args.tracker, args.work_height)
+        wh = "auto" if args.work_height is None else args.work_height
+        print(f"capture {capture} (tracker {args.tracker}, jobs {args.jobs}, work height {wh})")
         print(f"  3D error: median {m['median_mm']:.3f} mm, p95 {m['p95_mm']:.3f} mm over {m['measured']} points")
         print(f"  after one rigid alignment of the whole capture: median {m['aligned_median_mm']:.3f} mm, "
               f"p95 {m['aligned_p95_mm']:.3f} mm")

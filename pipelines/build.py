@@ -4,8 +4,9 @@ Read top to bottom, :func:`run_build` is the whole pipeline for one capture:
 
 1. :func:`pipelines.capture.open_capture` and :func:`pipelines.capture.check_views`
    (fail fast on a bad capture, before minutes of work), and
-   :func:`pipelines.marker_size.marker_size_advice` (markers far larger than the
-   marker steps are tuned for: how to downscale the videos);
+   :func:`pipelines.marker_size.marker_sizing` (markers far larger than the
+   marker steps are tuned for, as in HD video: the height the marker steps work
+   at, :mod:`pipelines.working_scale`);
 2. :func:`calibrate_capture` (ChArUco videos -> cameras, ``calibration.json``);
 3. per take (units, then sentences; ``--jobs`` processes): ``label_take``
    (pass 1: the first frame named from the layout's approximate shape);
@@ -43,7 +44,7 @@ from db.progress import Progress, silent
 from pipelines.build_report import BuildReport, TakeReport
 from pipelines.cameras import CameraSet
 from pipelines.capture import Capture, Take, check_views, open_capture
-from pipelines.marker_size import marker_size_advice
+from pipelines.marker_size import MarkerSizing, marker_sizing
 from pipelines.take_steps import (
     TrackerSettings,
     label_take,
@@ -63,9 +64,14 @@ STEPS = ("calibrate", "label", "template", "relabel", "track", "triangulate", "n
 
 @dataclass(frozen=True)
 class BuildSettings:
+    """``work_height_px``: the height, lines, detection, labeling and tracking see the frames at
+    (:mod:`pipelines.working_scale`); None = chosen from the markers' size
+    (:func:`pipelines.marker_size.marker_sizing`), 0 = as recorded."""
+
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
     scale_normalization: str = "none"
     jobs: int = 1
+    work_height_px: int | None = None
 
 
 def calibrate_capture(capture: Capture, ws: Workspace, progress: Progress = silent,
@@ -105,21 +111,22 @@ def _open_take(capture_root: str, work_root: str, kind: str, name: str):
 
 
 def first_pass_take(capture_root: str, work_root: str, kind: str, name: str, calib_fp: str,
-                    progress: Progress = silent) -> str:
+                    work_height_px: int | None, progress: Progress = silent) -> str:
     """Pass-1 labeling of one take (runs in a worker process).  Returns the label fingerprint."""
     capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
-    return label_take(ws, take, cameras, capture.layout, calib_fp, progress)
+    return label_take(ws, take, cameras, capture.layout, calib_fp, progress, work_height_px)
 
 
 def process_take(capture_root: str, work_root: str, kind: str, name: str, tracker: TrackerSettings,
-                 calib_fp: str, progress: Progress = silent) -> str:
+                 calib_fp: str, work_height_px: int | None, progress: Progress = silent) -> str:
     """Label (pass 1, then pass 2 from the speaker's template of the last build when there is one),
-    track and triangulate one take (runs in a worker process).  Returns the points fingerprint."""
+    track and triangulate one take (runs in a worker process), the marker steps on frames of
+    ``work_height_px`` lines (None = as recorded).  Returns the points fingerprint."""
     capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
-    fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress)
-    fp = relabel_take(ws, take, cameras, capture.layout, fp, progress)
-    fp = track_take(ws, take, tracker, fp, progress)
-    return triangulate_take(ws, take, cameras, fp, progress)
+    fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress, work_height_px)
+    fp = relabel_take(ws, take, cameras, capture.layout, fp, progress, work_height_px=work_height_px)
+    fp = track_take(ws, take, tracker, fp, progress, work_height_px)
+    return triangulate_take(ws, take, cameras, fp, progress, work_height_px)
 
 
 def _canonical_firsts(first_world_mm: list[np.ndarray], layout: Layout) -> list[np.ndarray]:
@@ -136,11 +143,11 @@ def _canonical_firsts(first_world_mm: list[np.ndarray], layout: Layout) -> list[
 
 
 def draft_take(capture_root: str, work_root: str, kind: str, name: str, calib_fp: str,
-               progress: Progress = silent) -> str:
+               work_height_px: int | None, progress: Progress = silent) -> str:
     """Pass 2 of one unit from the draft template, into ``labels_draft.json`` (runs in a worker)."""
     capture, ws, take, cameras = _open_take(capture_root, work_root, kind, name)
-    fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress)
-    return relabel_take(ws, take, cameras, capture.layout, fp, progress, draft=True)
+    fp = label_take(ws, take, cameras, capture.layout, calib_fp, progress, work_height_px)
+    return relabel_take(ws, take, cameras, capture.layout, fp, progress, draft=True, work_height_px=work_height_px)
 
 
 def build_template(ws: Workspace, units: list[Take], layout: Layout, draft: bool = False) -> str:
@@ -217,8 +224,8 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
               settings: BuildSettings | None = None, units: list[str] | None = None,
               grouping_csv: str | Path | None = None, progress: Progress = silent) -> BuildReport:
     """Build the viseme database of a capture.  See the module docstring for the steps.  Markers
-    larger than the marker steps are tuned for (:mod:`pipelines.marker_size`) put advice in the
-    report, and on an error that stops the build."""
+    larger than the marker steps are tuned for (:mod:`pipelines.marker_size`) make them work on
+    shrunk frames (``BuildSettings.work_height_px``), said in the report's notes."""
     from db.visemes import default_grouping, read_grouping_csv
 
     settings = settings or BuildSettings()
@@ -237,34 +244,41 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
         grouping_csv = capture.root / GROUPING_FILE  # the operator's grouping, saved by the GUI editor
     grouping = read_grouping_csv(grouping_csv) if grouping_csv else default_grouping()
 
-    advice = marker_size_advice(takes[0], capture.root) if takes else None
-    try:
-        report = _build(capture, unit_takes, takes, grouping, Path(work_dir) if work_dir else None, out_db,
-                        settings, progress)
-    except InputError as exc:
-        if advice is None:
-            raise
-        raise InputError(f"{exc}; {advice}") from exc
-    if advice is not None:
-        report.advice.append(advice)
+    sizing = _sizing(takes, settings.work_height_px)
+    report = _build(capture, unit_takes, takes, grouping, Path(work_dir) if work_dir else None, out_db,
+                    settings, sizing.work_height_px, progress)
+    if sizing.note is not None:
+        report.notes.append(sizing.note)
     return report
 
 
+def _sizing(takes: list[Take], work_height_px: int | None) -> MarkerSizing:
+    """The working height: the operator's (``BuildSettings.work_height_px``; 0 = as recorded), or the
+    one the first take's markers call for."""
+    if work_height_px is not None:
+        if work_height_px == 0:
+            return MarkerSizing()
+        return MarkerSizing(int(work_height_px), f"detection, labeling and tracking ran on the frames shrunk to "
+                                                 f"{int(work_height_px)} lines, as asked (--work-height)")
+    return marker_sizing(takes[0]) if takes else MarkerSizing()
+
+
 def _build(capture: Capture, unit_takes: list[Take], takes: list[Take], grouping, work_dir: Path | None,
-           out_db: str | Path, settings: BuildSettings, progress: Progress) -> BuildReport:
+           out_db: str | Path, settings: BuildSettings, work_height_px: int | None, progress: Progress) -> BuildReport:
     """:func:`run_build` once the capture is checked: every step, then the database and the report."""
     from db.writer import write_database
     from pipelines.assemble import assemble_database
 
     ws = Workspace.for_capture(capture.root, work_dir)
     cameras, calib_fp = calibrate_capture(capture, ws, progress, settings.jobs)
-    _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, progress=progress)
+    _run_takes(capture, ws, takes, settings.jobs, "labeling takes", first_pass_take, calib_fp, work_height_px,
+               progress=progress)
     build_template(ws, unit_takes, capture.layout, draft=True)
     _run_takes(capture, ws, unit_takes, settings.jobs, "measuring the speaker's face", draft_take, calib_fp,
-               progress=progress)
+               work_height_px, progress=progress)
     build_template(ws, unit_takes, capture.layout)
     points_fps = _run_takes(capture, ws, takes, settings.jobs, "building takes", process_take, settings.tracker,
-                            calib_fp, progress=progress)
+                            calib_fp, work_height_px, progress=progress)
     neutral, warnings = speaker_neutral(ws, unit_takes, capture.layout)
     for i, take in enumerate(takes):
         progress("normalizing", i, len(takes))

@@ -36,12 +36,11 @@ class BuildReport:
     takes: list[TakeReport]
     warnings: list[str] = field(default_factory=list)
     missing_visemes: list[str] = field(default_factory=list)
-    advice: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the build chose for the capture (not a to-do)
 
     def look_at(self) -> list[str]:
-        """The operator's to-do list, worst first (advice about the whole capture, such as markers too
-        large for the marker steps, before everything it explains)."""
-        todo = list(self.advice)
+        """The operator's to-do list, worst first."""
+        todo = []
         for cam, rms in self.camera_rms_px.items():
             if rms > HIGH_CALIBRATION_RMS_PX:
                 todo.append(f"calibration of {cam}: RMS {rms:.2f} px is high; record the board video again")
@@ -64,6 +63,7 @@ class BuildReport:
         if self.missing_visemes:
             lines.append(f"visemes without a recorded unit ({len(self.missing_visemes)}): "
                          + ", ".join(self.missing_visemes[:12]) + (" ..." if len(self.missing_visemes) > 12 else ""))
+        lines += [f"note: {n}" for n in self.notes]
         todo = self.look_at()
         lines.append("look at:" if todo else "look at: nothing; every take is fully measured")
         lines += [f"  - {item}" for item in todo]

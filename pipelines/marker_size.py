@@ -13,16 +13,17 @@ distance.  Markers much larger than that break them.  Measured on the synthetic 
 | 1920x1080 as recorded | ~18 px | the build stops: no rigid marker measured | - |
 | the same, downscaled to 480 lines | ~8 px | 1.79 % | 0.121 / 0.461 mm |
 
-:func:`marker_size_advice` measures the markers on the first frame of one take in every view (the
+:func:`marker_sizing` measures the markers on the first frame of one take in every view (the
 detector's median diameter; it under-reads blobs beyond its largest size, so large markers read
-~10-12 px) and, when they are larger than ``LARGE_MARKER_PX``, says how to downscale the videos
-(``workbench downscale``, :mod:`pipelines.downscale`).  The build puts that in its report and
-appends it to an error that stops it.
+~10-12 px) and, when they are larger than ``LARGE_MARKER_PX``, chooses the height the build's marker
+steps work at (:mod:`pipelines.working_scale`: frames shrunk in memory, results stored in the videos'
+own pixels) and says so in the report.  ``workbench downscale`` (:mod:`pipelines.downscale`) still
+makes a smaller copy of a capture, for disk space or a faster GUI.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,9 +40,19 @@ TUNED_HEIGHT_PX = 480
 MIN_MEASURED = 10
 
 
-def marker_size_advice(take: Take, capture_root: Path | None = None) -> str | None:
-    """One sentence for the operator when ``take``'s markers are too large in some view (see the
-    module docstring), else None; the command it gives names ``capture_root`` (default: CAPTURE)."""
+@dataclass(frozen=True)
+class MarkerSizing:
+    """What the build does about the markers' size: ``work_height_px`` the height its marker steps see
+    the frames at (None = as recorded), ``note`` one sentence for the report (None = nothing to say)."""
+
+    work_height_px: int | None = None
+    note: str | None = None
+
+
+def marker_sizing(take: Take) -> MarkerSizing:
+    """The working height for ``take``'s capture (see the module docstring): ``TUNED_HEIGHT_PX`` when
+    a view with markers larger than ``LARGE_MARKER_PX`` is taller than that, else (a close-up) the
+    height at which those markers measure about the typical size; none when every view is right."""
     large = []
     for cam, video in take.videos.items():
         gray = read_frame(video, 0)
@@ -50,16 +61,14 @@ def marker_size_advice(take: Take, capture_root: Path | None = None) -> str | No
         if median > LARGE_MARKER_PX:
             large.append((cam, median, gray.shape))
     if not large:
-        return None
+        return MarkerSizing()
     cams = ", ".join(f"{cam} ~{d:.0f} px" for cam, d, _ in large)
-    src = "CAPTURE" if capture_root is None else str(capture_root)
     height = max(shape[0] for _, _, shape in large)
     if height > TUNED_HEIGHT_PX:
         target = TUNED_HEIGHT_PX  # the size the thresholds were measured at (the reading under-reads)
     else:  # a close-up: shrink it until the markers measure about the typical size
         target = 2 * int(round(height * TYPICAL_DIAMETER_PX / max(d for _, d, _ in large) / 2))
-    return (f"the markers are larger than the marker steps are tuned for ({cams} across in {take.kind} "
-            f"{take.name}; 5-8 px is right, as in 640x480 video): make a copy of the capture with every "
-            f"video at {target} lines (workbench downscale {src} {src}-{target} --height {target}) and "
-            "build that")
-
+    return MarkerSizing(target, (
+        f"the markers are larger than the marker steps are tuned for ({cams} across in {take.kind} "
+        f"{take.name}; 5-8 px is right, as in 640x480 video): detection, labeling and tracking ran on the "
+        f"frames shrunk to {target} lines (the tracks are stored in the videos' own pixels)"))

@@ -20,7 +20,7 @@ matches its inputs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from pipelines.capture import Take
 from pipelines.edits import EditLog, TrackSet
 from pipelines.tracking.backfill import track_filled
 from pipelines.tracking.guides import lip_guide_groups
+from pipelines.working_scale import WorkingScale, working_cameras
 from pipelines.workspace import Workspace, fingerprint
 
 TRACKERS = ("ssd", "lk")
@@ -79,26 +80,64 @@ def template_path(ws: Workspace, draft: bool = False):
     return ws.root / ("speaker_template_draft.json" if draft else "speaker_template.json")
 
 
+def working_scales(take: Take, cameras: CameraSet, work_height_px: int | None) -> dict[str, WorkingScale]:
+    """How the marker steps see each view of ``take``: shrunk to ``work_height_px`` lines where the
+    video is taller (:mod:`pipelines.working_scale`; None = as recorded)."""
+    from pipelines.video import probe_video
+
+    return {cam: WorkingScale.for_height(probe_video(take.videos[cam]).size_px, work_height_px)
+            for cam in cameras.names}
+
+
+def _scale_key(scales: dict[str, WorkingScale]) -> dict:
+    """The working sizes, for a step's fingerprint (nothing at full resolution: the fingerprints of
+    builds made before the working scale stay valid)."""
+    if all(s.identity for s in scales.values()):
+        return {}
+    return {"work_px": {cam: list(s.work_px) for cam, s in scales.items()}}
+
+
+def _labels_converted(labels, names: list[str], scales: dict[str, WorkingScale], to_full: bool):
+    """``labels`` (:class:`pipelines.labeling.Labels`) with their image positions in the video's own
+    pixels (``to_full``) or in working pixels."""
+    def conv(uv):
+        if uv is None:
+            return None
+        return np.stack([(scales[cam].to_full if to_full else scales[cam].to_work)(uv[c])
+                         for c, cam in enumerate(names)])
+    return replace(labels, uv_px=conv(labels.uv_px), expected_uv_px=conv(labels.expected_uv_px))
+
+
+def _detections_converted(det, scale: WorkingScale, to_full: bool):
+    """``det`` (:class:`pipelines.detection.Detections`) in the video's own or in working pixels."""
+    f = scale.length_factor if to_full else 1.0 / scale.length_factor
+    return replace(det, uv_px=(scale.to_full if to_full else scale.to_work)(det.uv_px), diameter_px=det.diameter_px * f)
+
+
 def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, calib_fp: str,
-               progress: Progress = silent) -> str:
+               progress: Progress = silent, work_height_px: int | None = None) -> str:
     """Pass 1: detect and label the markers of the take's first frame from the layout
-    (``labels_pass1.json``, with the detections pass 2 reuses).  Returns the step's fingerprint."""
+    (``labels_pass1.json``, with the detections pass 2 reuses), on frames of ``work_height_px`` lines
+    (:func:`working_scales`; stored in the video's own pixels).  Returns the step's fingerprint."""
     from pipelines.detection import detect_markers
     from pipelines.labeling import label_markers
     from pipelines.video import read_frame
 
     paths = take_paths(ws, take)
     names = list(cameras.names)
+    scales = working_scales(take, cameras, work_height_px)
     fp = fingerprint([take.videos[c] for c in names], {"step": "label", "version": STEP_VERSIONS["label"],
-                                                         "layout": layout.names}, [calib_fp])
+                                                         "layout": layout.names, **_scale_key(scales)}, [calib_fp])
     if ws.up_to_date(paths["labels_pass1"], fp):
         return fp
     detections = {}
     for i, cam in enumerate(names):
         progress(f"labeling {take.name}", i, len(names) + 1)
-        detections[cam] = detect_markers(read_frame(take.videos[cam], 0))
-    labels = label_markers(detections, cameras, layout)
+        detections[cam] = detect_markers(scales[cam].frame(read_frame(take.videos[cam], 0)))
+    labels = label_markers(detections, working_cameras(cameras, scales), layout)
     progress(f"labeling {take.name}", len(names) + 1, len(names) + 1)
+    labels = _labels_converted(labels, names, scales, to_full=True)
+    detections = {cam: _detections_converted(d, scales[cam], to_full=True) for cam, d in detections.items()}
     ws.save_json(paths["labels_pass1"], fp, {
         **_labels_payload(names, layout, labels),
         "detections": {cam: {"uv_px": d.uv_px.tolist(), "diameter_px": d.diameter_px.tolist(),
@@ -109,10 +148,11 @@ def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, ca
 
 
 def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, label_fp: str,
-                 progress: Progress = silent, draft: bool = False) -> str:
+                 progress: Progress = silent, draft: bool = False, work_height_px: int | None = None) -> str:
     """Pass 2: name the first frame again from the speaker's template (:func:`template_path`, written
     by the build); without one, pass 1's labels stand.  Writes ``labels.json``; returns its fingerprint.
-    ``draft``: from the draft template into ``labels_draft.json`` (what the final template is measured on)."""
+    ``draft``: from the draft template into ``labels_draft.json`` (what the final template is measured on).
+    ``work_height_px``: as :func:`label_take` (its fingerprint, ``label_fp``, already holds it)."""
     from pipelines.detection import Detections
     from pipelines.labeling import Labels, relabel_markers
     from pipelines.video import read_frame
@@ -129,12 +169,18 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
     names = list(cameras.names)
     labels = Labels(first["uv_px"], first["xyz_mm"], first["confidence"], [tuple(f) for f in first["flagged"]])
     if template is not None:
-        dets = {cam: Detections(*(np.asarray(first["detections"][cam][a], float).reshape(shape) for a, shape in
-                                  (("uv_px", (-1, 2)), ("diameter_px", -1), ("contrast", -1), ("score", -1))))
+        scales = working_scales(take, cameras, work_height_px)
+        dets = {cam: _detections_converted(
+                    Detections(*(np.asarray(first["detections"][cam][a], float).reshape(shape) for a, shape in
+                                 (("uv_px", (-1, 2)), ("diameter_px", -1), ("contrast", -1), ("score", -1)))),
+                    scales[cam], to_full=False)
                 for cam in names}
-        frames = {cam: read_frame(take.videos[cam], 0) for cam in names}
-        labels = relabel_markers(dets, cameras, layout, np.array(template["template_mm"], float), labels,
+        frames = {cam: scales[cam].frame(read_frame(take.videos[cam], 0)) for cam in names}
+        labels = relabel_markers(dets, working_cameras(cameras, scales), layout,
+                                 np.array(template["template_mm"], float),
+                                 _labels_converted(labels, names, scales, to_full=False),
                                  measured=np.array(template["measured"], bool), progress=progress, frames=frames)
+        labels = _labels_converted(labels, names, scales, to_full=True)
     ws.save_json(out, fp, _labels_payload(names, layout, labels))
     return fp
 
@@ -172,12 +218,16 @@ def _as_arrays(data: dict) -> dict:
 
 
 def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: str,
-               progress: Progress = silent) -> str:
-    """Track every labelled marker through every view of the take."""
+               progress: Progress = silent, work_height_px: int | None = None) -> str:
+    """Track every labelled marker through every view of the take, on frames of ``work_height_px``
+    lines where the videos are taller (:mod:`pipelines.working_scale`; the tracks are stored in the
+    videos' own pixels)."""
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], **tracker.as_dict()}, [label_fp])
+    work = {} if work_height_px is None else {"work_height_px": int(work_height_px)}
+    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], **tracker.as_dict(), **work},
+                     [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
@@ -190,7 +240,7 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
         expected = None if labels.get("expected_uv_px") is None else labels["expected_uv_px"][i]
         # a marker unseen and then found (again): tracked back through the gap
         result = track_filled(impl, take.videos[cam], labels["uv_px"][i], groups, progress=report,
-                              expected_uv_px=expected)
+                              expected_uv_px=expected, work_height_px=work_height_px)
         uv.append(result.uv_px)
         conf.append(result.confidence)
         status.append(result.status)
@@ -198,7 +248,8 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     ws.save_arrays(paths["tracks"], fp, uv_px=np.stack([u[:frames] for u in uv]),
                    confidence=np.stack([c[:frames] for c in conf]), status=np.stack([s[:frames] for s in status]),
                    cameras=np.array(names), marker_names=np.array(labels["marker_names"]),
-                   settings=np.array(str(tracker.as_dict())))
+                   settings=np.array(str(tracker.as_dict())),
+                   work_height_px=np.array(-1 if work_height_px is None else int(work_height_px)))
     return fp
 
 
@@ -218,17 +269,22 @@ def edits_fingerprint(ws: Workspace, take: Take) -> str:
 
 
 def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,
-                     progress: Progress = silent) -> str:
-    """Triangulate the edited tracks to world 3D."""
-    from pipelines.triangulation import triangulate
+                     progress: Progress = silent, work_height_px: int | None = None) -> str:
+    """Triangulate the edited tracks to world 3D.  The tracks are in the videos' own pixels; with a
+    working scale (``work_height_px``) the outlier distance, tuned in working pixels like the tracker,
+    grows with it (:data:`pipelines.triangulation.OUTLIER_PX` times the largest scale factor)."""
+    from pipelines.triangulation import OUTLIER_PX, triangulate
 
     paths = take_paths(ws, take)
-    fp = fingerprint([], {"step": "triangulate"}, [track_fp, edits_fingerprint(ws, take)])
+    scales = working_scales(take, cameras, work_height_px)
+    outlier_px = OUTLIER_PX * max(s.length_factor for s in scales.values())
+    extra = {} if outlier_px == OUTLIER_PX else {"outlier_px": round(outlier_px, 6)}
+    fp = fingerprint([], {"step": "triangulate", **extra}, [track_fp, edits_fingerprint(ws, take)])
     if ws.up_to_date(paths["points"], fp):
         return fp
     tracks = load_tracks(ws, take)
     order = [tracks.cameras.index(c) for c in cameras.names]
-    result = triangulate(tracks.uv_px[order], cameras, progress=progress)
+    result = triangulate(tracks.uv_px[order], cameras, outlier_px=outlier_px, progress=progress)
     # a point is as trustworthy as the least confident view it was made from
     conf = np.where(result.used, tracks.confidence[order], np.inf).min(axis=0)
     conf = np.where(np.isfinite(result.xyz_mm[..., 0]) & np.isfinite(conf), conf, 0.0)

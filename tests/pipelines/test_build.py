@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from db.reader import read_database
-from pipelines.build import run_build
+from pipelines.build import BuildSettings, run_build
 from tests.conftest import SAMPLE_CAPTURE
 from workbench.cli import main
 
@@ -157,6 +157,36 @@ def test_a_newer_tracking_version_tracks_again_and_keeps_the_edits(built, tmp_pa
     log.path.unlink()
 
 
+def test_a_working_height_runs_the_marker_steps_on_shrunk_frames_and_stores_full_pixels(built, tmp_path):
+    """``work_height_px`` (what the build chooses for HD video with large markers): labels, detections
+    and tracks of one unit built at 360 lines agree with the full-resolution build's, in the videos'
+    own pixels, and the GUI's re-track reads the height from the tracks."""
+    from workbench.session.unit import UnitSession
+
+    root, _, _, _ = built
+    unit = "ba" if (root / "units" / "ba").is_dir() else sorted((root / "units").iterdir())[0].name
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(root / "work" / "calibration.json", work / "calibration.json")  # the cameras do not change
+    report = run_build(root, tmp_path / "small.h5", work_dir=work, units=[unit],
+                       settings=BuildSettings(work_height_px=360))
+    assert any("360 lines" in n for n in report.notes)
+    full = np.load(root / "work" / "units" / unit / "tracks.npz")
+    small = np.load(work / "units" / unit / "tracks.npz")
+    assert int(small["work_height_px"]) == 360 and int(full["work_height_px"]) == -1
+    measured = np.isfinite(full["uv_px"][..., 0])
+    both = measured & np.isfinite(small["uv_px"][..., 0])
+    assert both.sum() > 0.85 * measured.sum()
+    diff = np.linalg.norm(full["uv_px"] - small["uv_px"], axis=-1)[both]
+    assert np.median(diff) < 0.3  # a working pixel is 1.33 full ones; an unconverted track would be off by 10s
+    def diameters(folder: Path) -> np.ndarray:
+        doc = json.loads((folder / "units" / unit / "labels_pass1.json").read_text())
+        return np.array(doc["detections"]["front"]["diameter_px"])
+
+    assert abs(np.median(diameters(work)) - np.median(diameters(root / "work"))) < 1.0  # full pixels too
+    assert UnitSession.open(root, unit, work_dir=work).work_height_px == 360
+
+
 # -- bad input -------------------------------------------------------------------------------------------
 
 def run_cli(*args) -> int:
@@ -208,23 +238,6 @@ def test_board_never_found(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "error:" in err and "board" in err
     assert not (tmp_path / "x.h5").exists()
-
-
-@needs_sample
-def test_an_error_that_stops_the_build_carries_the_marker_size_advice(tmp_path, capsys, monkeypatch):
-    """Markers too large for the marker steps (pipelines.marker_size) make later steps fail in ways
-    that name other causes (1920x1080: "no unit has three rigid markers measured"); the error line then
-    ends with how to downscale the videos."""
-    import pipelines.build as build
-
-    root = copy_capture(tmp_path / "cap")
-    unit = next((root / "units").iterdir())
-    for cam in ("front", "left", "right"):
-        shutil.copy(unit / f"{cam}.mp4", root / "calibration" / f"{cam}.mp4")
-    monkeypatch.setattr(build, "marker_size_advice", lambda take, root: "downscale the videos to 480 lines")
-    assert run_cli(root, "-o", tmp_path / "x.h5") == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert err.startswith("error: ") and "board" in err and err.endswith("; downscale the videos to 480 lines")
 
 
 @needs_sample

@@ -32,5 +32,6 @@ def test_a_marker_never_measured_is_flagged_and_listed_to_look_at(tmp_path):
     assert any("only 75% of marker-frames measured" in t for t in todo)
     assert any("chin_c: never measured in this take" in t for t in todo)
     assert "look at:" in full.text()
-    advised = BuildReport("S.h5", {"front": 0.1}, [report], advice=["the markers are larger than ..."])
-    assert advised.look_at()[0] == "the markers are larger than ..."  # before what it explains
+    noted = BuildReport("S.h5", {"front": 0.1}, [report], notes=["the markers are larger than ..."])
+    assert "note: the markers are larger than ..." in noted.text().splitlines()
+    assert noted.look_at() == todo  # what the build chose is not a to-do

@@ -30,9 +30,26 @@ def register(p) -> None:
     p.add_argument("--grouping", type=Path, default=None,
                    help="phone-to-viseme grouping CSV (default: CAPTURE/grouping.csv if present, else the "
                         "built-in 105-viseme grouping)")
+    p.add_argument("--work-height", type=_lines, default=None, metavar="LINES",
+                   help="the height detection, labeling and tracking see the frames at (the tracks are "
+                        "stored in the videos' own pixels); 0 = as recorded; default: 480 when the markers "
+                        "measure more than 8.5 px across in a taller video (HD), as recorded otherwise")
     p.add_argument("--scale", choices=["none", "mouth_width", "rigid_span"], default="none",
                    help="scale normalization across speakers (default none)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _lines(text: str) -> int:
+    """argparse type of --work-height: 0, or a height of at least 64 lines."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of lines") from None
+    if value != 0 and value < 64:
+        raise argparse.ArgumentTypeError(f"{value} lines is too small: give 0 (as recorded) or at least 64")
+    return value
 
 
 def run(args) -> int:
@@ -44,7 +61,7 @@ def run(args) -> int:
     if args.output.suffix not in (".h5", ".hdf5"):
         raise InputError(f"the database name {args.output} should end in .h5")
     settings = BuildSettings(tracker=TrackerSettings(args.tracker), scale_normalization=args.scale,
-                             jobs=args.jobs)
+                             jobs=args.jobs, work_height_px=args.work_height)
     units = [u.strip() for u in args.units.split(",") if u.strip()] if args.units else None
     progress = TqdmProgress(disable=args.quiet)
     try:

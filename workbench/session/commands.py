@@ -179,7 +179,7 @@ class Retrack(Command):
         # as in the build: where a selected marker was lost and found again, tracked back through the gap
         result = track_filled(tracker, session.video_path(self.cam), start, lip_guide_groups(tracks.marker_names),
                               markers=self.markers, start_frame=self.frame, direction=self.direction,
-                              progress=progress, stop_frame=stop)
+                              progress=progress, stop_frame=stop, work_height_px=session.work_height_px)
         return self._edit_from(session, result)
 
     def _stop(self, session) -> int | None:

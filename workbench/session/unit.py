@@ -119,6 +119,7 @@ class UnitSession:
         names = tuple(self.capture.layout.names)
         cams = tuple(self.capture.cameras)
         self.has_tracks = path.exists()
+        self.work_height_px = None
         if not self.has_tracks:
             first = self.take.videos[cams[0]]
             frames = probe_video(first).frames if first.exists() else 0
@@ -129,6 +130,9 @@ class UnitSession:
         stored_cams = tuple(str(c) for c in arrays.get("cameras", cams))
         self.tracks = TrackSet(stored_cams, stored, np.array(arrays["uv_px"], dtype=float),
                                np.array(arrays["confidence"], dtype=float))
+        # the height the build tracked at (pipelines.working_scale): a re-track sees the frames as it did
+        height = int(arrays["work_height_px"]) if "work_height_px" in arrays else -1
+        self.work_height_px = height if height > 0 else None
         self.tracked = self.tracks.copy()
         done, undone = self.log.replay(self.tracks)
         self._done, self._undone = done[-self.max_history:], undone[-self.max_history:]
