@@ -244,7 +244,7 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
         grouping_csv = capture.root / GROUPING_FILE  # the operator's grouping, saved by the GUI editor
     grouping = read_grouping_csv(grouping_csv) if grouping_csv else default_grouping()
 
-    sizing = _sizing(takes, settings.work_height_px)
+    sizing = capture_sizing(capture, settings.work_height_px)
     report = _build(capture, unit_takes, takes, grouping, Path(work_dir) if work_dir else None, out_db,
                     settings, sizing.work_height_px, progress)
     if sizing.note is not None:
@@ -252,14 +252,17 @@ def run_build(capture_root: str | Path, out_db: str | Path, work_dir: str | Path
     return report
 
 
-def _sizing(takes: list[Take], work_height_px: int | None) -> MarkerSizing:
-    """The working height: the operator's (``BuildSettings.work_height_px``; 0 = as recorded), or the
-    one the first take's markers call for."""
+def capture_sizing(capture: Capture, work_height_px: int | None = None) -> MarkerSizing:
+    """The working height of a capture's marker steps: the operator's (``work_height_px``; 0 = as
+    recorded), or the one the markers of its first unit (by name; else its first sentence) call for
+    (:func:`pipelines.marker_size.marker_sizing`): the same take whatever ``--units`` picks, so every
+    build of a capture, and the GUI's steps, work at the same height."""
     if work_height_px is not None:
         if work_height_px == 0:
             return MarkerSizing()
         return MarkerSizing(int(work_height_px), f"detection, labeling and tracking ran on the frames shrunk to "
                                                  f"{int(work_height_px)} lines, as asked (--work-height)")
+    takes = [capture.units[u] for u in sorted(capture.units)] + list(capture.sentences.values())
     return marker_sizing(takes[0]) if takes else MarkerSizing()
 
 

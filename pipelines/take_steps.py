@@ -268,16 +268,25 @@ def edits_fingerprint(ws: Workspace, take: Take) -> str:
     return fingerprint([path] if path.exists() else [], {"step": "edits"})
 
 
+def triangulation_outlier_px(take: Take, cameras: CameraSet, work_height_px: int | None) -> float:
+    """The triangulation's outlier distance for ``take``'s full-resolution tracks, px:
+    :data:`pipelines.triangulation.OUTLIER_PX` (tuned in working pixels, like the tracker) times the
+    largest factor of its views' working scales (:func:`working_scales`)."""
+    from pipelines.triangulation import OUTLIER_PX
+
+    if work_height_px is None:
+        return OUTLIER_PX
+    return OUTLIER_PX * max(s.length_factor for s in working_scales(take, cameras, work_height_px).values())
+
+
 def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,
                      progress: Progress = silent, work_height_px: int | None = None) -> str:
     """Triangulate the edited tracks to world 3D.  The tracks are in the videos' own pixels; with a
-    working scale (``work_height_px``) the outlier distance, tuned in working pixels like the tracker,
-    grows with it (:data:`pipelines.triangulation.OUTLIER_PX` times the largest scale factor)."""
+    working scale (``work_height_px``) the outlier distance grows with it (:func:`triangulation_outlier_px`)."""
     from pipelines.triangulation import OUTLIER_PX, triangulate
 
     paths = take_paths(ws, take)
-    scales = working_scales(take, cameras, work_height_px)
-    outlier_px = OUTLIER_PX * max(s.length_factor for s in scales.values())
+    outlier_px = triangulation_outlier_px(take, cameras, work_height_px)
     extra = {} if outlier_px == OUTLIER_PX else {"outlier_px": round(outlier_px, 6)}
     fp = fingerprint([], {"step": "triangulate", **extra}, [track_fp, edits_fingerprint(ws, take)])
     if ws.up_to_date(paths["points"], fp):

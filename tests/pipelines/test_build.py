@@ -161,6 +161,7 @@ def test_a_working_height_runs_the_marker_steps_on_shrunk_frames_and_stores_full
     """``work_height_px`` (what the build chooses for HD video with large markers): labels, detections
     and tracks of one unit built at 360 lines agree with the full-resolution build's, in the videos'
     own pixels, and the GUI's re-track reads the height from the tracks."""
+    from pipelines.triangulation import triangulate
     from workbench.session.unit import UnitSession
 
     root, _, _, _ = built
@@ -184,7 +185,31 @@ def test_a_working_height_runs_the_marker_steps_on_shrunk_frames_and_stores_full
         return np.array(doc["detections"]["front"]["diameter_px"])
 
     assert abs(np.median(diameters(work)) - np.median(diameters(root / "work"))) < 1.0  # full pixels too
-    assert UnitSession.open(root, unit, work_dir=work).work_height_px == 360
+    session = UnitSession.open(root, unit, work_dir=work)
+    assert session.work_height_px == 360
+    points = np.load(work / "units" / unit / "points.npz")
+    session._retriangulate(np.arange(session.frames))  # as after an edit: the build's outlier distance
+    assert np.array_equal(session.used, points["used"])
+    assert np.allclose(session.xyz_mm, points["xyz_mm"], equal_nan=True)
+    unscaled = triangulate(session.tracks.uv_px, session._ordered_cameras())  # the 480-line distance
+    assert not np.array_equal(unscaled.used, points["used"])  # ... drops other views: the check can fail
+
+
+def test_the_guis_take_step_works_at_the_captures_working_height(built, tmp_path, monkeypatch):
+    """``workbench.session.steps.process_take`` (the GUI's "Label, track and triangulate") runs one take
+    at the height the build chooses for the capture (``capture_sizing``), not as recorded."""
+    import pipelines.build as build
+    from pipelines.marker_size import MarkerSizing
+    from workbench.session import steps
+
+    root, _, _, _ = built
+    unit = sorted((root / "units").iterdir())[0].name
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(root / "work" / "calibration.json", work / "calibration.json")
+    monkeypatch.setattr(build, "capture_sizing", lambda capture, height=None: MarkerSizing(400, "shrunk"))
+    assert steps.process_take(root, unit, work_dir=work) == unit
+    assert int(np.load(work / "units" / unit / "tracks.npz")["work_height_px"]) == 400
 
 
 # -- bad input -------------------------------------------------------------------------------------------

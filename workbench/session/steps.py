@@ -39,7 +39,7 @@ def process_take(capture_root: str | Path, name: str, work_dir: str | Path | Non
                  progress: Progress = silent) -> str:
     """Label, track and triangulate one take (each skipped when up to date; the operator's edits are
     replayed before triangulation).  Returns ``name``."""
-    from pipelines.build import BuildSettings, calibrate_capture
+    from pipelines.build import BuildSettings, calibrate_capture, capture_sizing
     from pipelines.build import process_take as build_take
     from pipelines.capture import check_views, open_capture
     from pipelines.workspace import Workspace
@@ -49,7 +49,8 @@ def process_take(capture_root: str | Path, name: str, work_dir: str | Path | Non
     check_views(take, capture.fps)
     ws = Workspace.for_capture(capture.root, work_dir)
     _, calib_fp = calibrate_capture(capture, ws, progress)
-    build_take(str(capture.root), str(ws.root), take.kind, take.name, BuildSettings().tracker, calib_fp, progress)
+    build_take(str(capture.root), str(ws.root), take.kind, take.name, BuildSettings().tracker, calib_fp,
+               capture_sizing(capture).work_height_px, progress)  # at the build's working height
     return name
 
 

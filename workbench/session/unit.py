@@ -120,6 +120,7 @@ class UnitSession:
         cams = tuple(self.capture.cameras)
         self.has_tracks = path.exists()
         self.work_height_px = None
+        self._outlier_px = None
         if not self.has_tracks:
             first = self.take.videos[cams[0]]
             frames = probe_video(first).frames if first.exists() else 0
@@ -272,8 +273,12 @@ class UnitSession:
 
     def _retriangulate(self, frames: np.ndarray) -> None:
         """Re-triangulate ``frames`` (n,) from the current 2D tracks (pipelines.triangulation)."""
+        from pipelines.take_steps import triangulation_outlier_px
+
         triangulate = _triangulate_fn()
-        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras())
+        if self._outlier_px is None:  # as the build triangulated (its working height)
+            self._outlier_px = triangulation_outlier_px(self.take, self.cameras, self.work_height_px)
+        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras(), outlier_px=self._outlier_px)
         self.xyz_mm[frames] = result.xyz_mm
         self.reproj_err_px[frames] = result.reproj_err_px
         self.used[:, frames] = result.used
