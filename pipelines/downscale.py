@@ -1,5 +1,6 @@
-"""A capture folder at a lower resolution, for video whose markers are larger than the marker steps
-are tuned for (:mod:`pipelines.marker_size`: HD video; 5-8 px markers are right).
+"""A capture folder at a lower resolution: a smaller copy of HD video (disk space, a faster GUI).
+The build does not need it: it runs its marker steps on shrunk frames by itself
+(:mod:`pipelines.working_scale`, :mod:`pipelines.marker_size`).
 
 :func:`downscale_capture` writes a copy of a capture folder in which every video (calibration,
 units, sentences) taller than ``height_px`` lines is scaled to that height (area filter, the width

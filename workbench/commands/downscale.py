@@ -7,12 +7,12 @@ from pathlib import Path
 from workbench.commands._options import add_jobs_argument
 
 NAME = "downscale"
-HELP = "copy a capture with its videos scaled down (HD video: markers larger than the marker steps expect)"
+HELP = "copy a capture with its videos scaled down (a smaller copy of HD video)"
 DESCRIPTION = (
     "Writes a copy of a capture folder whose videos taller than --height lines (calibration, units, "
-    "sentences) are scaled to that height; every other file is copied, the work folder is not.  The marker "
-    "steps are tuned for markers 5-8 px across, as in 640x480 video; workbench build says when a capture's "
-    "markers are larger and that this command is the way to build it."
+    "sentences) are scaled to that height; every other file is copied, the work folder is not.  For disk "
+    "space or a faster GUI: workbench build does not need it (on HD video with markers larger than the 5-8 px "
+    "its marker steps are tuned for, it runs them on frames shrunk to 480 lines by itself)."
 )
 
 
