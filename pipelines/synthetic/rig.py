@@ -10,8 +10,10 @@ the head, "left" on the speaker's left (world +x, where the layout's ``_l``
 markers are), each looking at the face from about 40 degrees with small
 elevation and roll offsets and its own slightly different intrinsics and mild
 lens distortion.  Everything scales with the image size: the numbers below are
-for :data:`REFERENCE_SIZE_PX` and the focal lengths and principal points are
-multiplied by ``width / 640`` for other sizes.
+for :data:`REFERENCE_SIZE_PX`; for other sizes the principal points keep their
+place in the image and the focal lengths scale so that the reference view fits
+in both directions (``min(width / 640, height / 480)``: at 16:9 the face keeps
+its height in the frame, as an operator would frame it, and the sides widen).
 """
 
 from __future__ import annotations
@@ -99,10 +101,11 @@ def make_camera(spec: CameraSpec, size_px: tuple[int, int]) -> Camera:
     The front camera is the world (R = I, t = 0); the others are placed on the
     circle of ``spec.distance_mm`` around :func:`pivot_world_mm`.
     """
-    scale = size_px[0] / REFERENCE_SIZE_PX[0]
+    sx = size_px[0] / REFERENCE_SIZE_PX[0]
     sy = size_px[1] / REFERENCE_SIZE_PX[1]
-    K = np.array([[spec.fx_px * scale, 0.0, (spec.cx_px + 0.5) * scale - 0.5],
-                  [0.0, spec.fy_px * scale, (spec.cy_px + 0.5) * sy - 0.5],
+    fit = min(sx, sy)  # the reference view inside the frame both ways (16:9 used to cut the forehead off)
+    K = np.array([[spec.fx_px * fit, 0.0, (spec.cx_px + 0.5) * sx - 0.5],
+                  [0.0, spec.fy_px * fit, (spec.cy_px + 0.5) * sy - 0.5],
                   [0.0, 0.0, 1.0]])
     if spec.azimuth_deg == 0.0 and spec.elevation_deg == 0.0 and spec.roll_deg == 0.0:
         R, t = np.eye(3), np.zeros(3)

@@ -126,3 +126,19 @@ def test_summed_raw_renders_composite_like_the_mean_of_float_renders():
         want = SceneRenderer.composite(scene, 0, mean_g, mean_a)
         assert got.dtype == np.float32
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("size_px", [(640, 480), (1280, 720), (1920, 1080), (480, 640)])
+def test_every_camera_frames_the_whole_face_at_any_aspect(size_px):
+    """The rig scales its focal lengths so the 640x480 view fits both ways: at 16:9 the forehead
+    marker used to sit 0-10 px from the top edge (half cut off) and was lost in every take."""
+    from pipelines.synthetic.rig import HEAD_R0, HEAD_T0_MM
+
+    speaker = Speaker(load_layout("paper56"), seed=2)
+    world = speaker.neutral_mm @ HEAD_R0.T + HEAD_T0_MM
+    w, h = size_px
+    margin = 0.05 * min(w, h)
+    for cam in make_rig(size_px):
+        uv = cam.project(world)
+        uv = uv[np.isfinite(uv).all(axis=1)]
+        assert (uv.min(axis=0) > margin).all() and (uv.max(axis=0) < [w - margin, h - margin]).all(), cam.name
