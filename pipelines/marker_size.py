@@ -4,14 +4,12 @@ Detection, labeling and tracking carry pixel thresholds measured on 640x480 capt
 paper56 discs are 5-6 px across (`pipelines.detection.TYPICAL_DIAMETER_PX`): the detector's largest
 marker, the tracker's mask and search block, the labeling gates, the triangulation's outlier
 distance.  Markers much larger than that break them.  Measured on the synthetic speaker
-(docs/benchmarks.md, fourth round), 3 units each:
+(docs/benchmarks.md, Video resolution), 12 units, 1920x1080 (markers ~12 px), seed 83:
 
-| video | markers | NaN | 3D median / p95 |
+| marker steps at | NaN | 3D median / p95 | swaps |
 |---|---|---|---|
-| 1280x720 as recorded | ~11 px | 3.61 % | 0.222 / 0.619 mm |
-| the same, downscaled to 480 lines | ~7 px | 1.77 % | 0.118 / 0.422 mm |
-| 1920x1080 as recorded | ~18 px | the build stops: no rigid marker measured | - |
-| the same, downscaled to 480 lines | ~8 px | 1.79 % | 0.121 / 0.461 mm |
+| full size | 3.35 % | 0.328 / 0.789 mm | 57 |
+| 480 lines | 0.72 % | 0.121 / 0.426 mm | 0 |
 
 :func:`marker_sizing` measures the markers on the first frame of one take in every view (the
 detector's median diameter; it under-reads blobs beyond its largest size, so large markers read
@@ -32,7 +30,8 @@ from pipelines.detection import TYPICAL_DIAMETER_PX, detect_markers
 from pipelines.video import read_frame
 
 #: A view whose markers measure more than this (median, px) is beyond what the marker steps are
-#: tuned for (1.5 times the 640x480 discs' 5-6 px; ours, from the table above: 720p's read 10-11 px).
+#: tuned for (1.5 times the 640x480 discs' 5-6 px; ours: the synthetic rig's 720p front view reads
+#: ~9 px, its 1080p views 9-12 px).
 LARGE_MARKER_PX = 8.5
 #: The image height the marker steps' thresholds were measured at, lines.
 TUNED_HEIGHT_PX = 480
