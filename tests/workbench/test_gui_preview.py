@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from PySide6.QtCore import QUrl
 
 from db.errors import InputError
 from db.writer import write_database
@@ -116,20 +117,98 @@ def test_play_runs_in_real_time_to_the_end_then_stops(qtbot, tab):
     assert tab.play_button.text() == "Play"
 
 
-def test_play_with_espeak_timing_plays_the_speech_from_the_slider(qtbot, tab):
+class FakePlayer:
+    """A stand-in for QMediaPlayer (a real one needs a sound device; on none, Qt's FFmpeg backend
+    crashed now and then): records what the tab asks of it."""
+
+    def __init__(self):
+        self.calls: list[tuple] = []
+        self._source = QUrl()
+        self.mediaStatusChanged = self  # .connect() below
+
+    def connect(self, slot):
+        self.slot = slot
+
+    def source(self):
+        return self._source
+
+    def setSource(self, url):
+        self._source = url
+        self.calls.append(("source", url.toLocalFile()))
+
+    def setPosition(self, ms):
+        self.calls.append(("position", ms))
+
+    def play(self):
+        self.calls.append(("play",))
+
+    def pause(self):
+        self.calls.append(("pause",))
+
+    def stop(self):
+        self.calls.append(("stop",))
+
+
+def espeak_result(qtbot, tab):
     if not has_espeak():
         pytest.skip("espeak-ng is not installed")
     tab.timing.setCurrentIndex(tab.timing.findData("espeak"))
     synthesize(qtbot, tab)
     wav = tab.result.audio_wav
     assert wav is not None and wav.is_file()
+    return wav
+
+
+def test_play_from_the_slider_starts_the_speech_there_once_it_has_loaded(qtbot, tab, monkeypatch):
+    from PySide6.QtMultimedia import QMediaPlayer
+
+    import workbench.gui.preview_tab as preview
+
+    wav = espeak_result(qtbot, tab)
+    player = FakePlayer()
+    monkeypatch.setattr(preview, "_no_audio_reason", lambda: None)
+    monkeypatch.setattr(tab, "_make_player", lambda: (player, None))
     tab.slider.setValue(tab.result.animation.n_frames // 2)
     tab.play()
-    try:
-        from PySide6.QtMultimedia import QMediaPlayer
-    except ImportError:  # the tab says so, and plays the picture alone
-        assert "no audio: QtMultimedia is not available" in tab.caption.text()
-        return
+    assert player.calls == [("source", str(wav))]  # loading: a seek now would be dropped
+    qtbot.wait(100)
+    player.slot(QMediaPlayer.MediaStatus.LoadedMedia)
+    mid_ms = 1000 * (tab.result.animation.n_frames // 2) / tab.result.animation.fps
+    (what, ms), last = player.calls[1], player.calls[2]
+    # the picture's time now: the slider's place plus the ~100 ms the speech took to load
+    assert what == "position" and mid_ms + 50 <= ms <= mid_ms + 1000 and last == ("play",)
+    tab.pause()
+    tab.play()  # the same speech again: no reload, straight to the picture's time
+    assert player.calls[-3:] == [("pause",), ("position", player.calls[-2][1]), ("play",)]
+    assert player.calls[-2][1] >= mid_ms
+    tab.shutdown()
+    assert player.calls[-1] == ("stop",)
+
+
+def test_without_a_sound_device_the_picture_plays_alone_and_says_so(qtbot, tab, monkeypatch):
+    import workbench.gui.preview_tab as preview
+
+    espeak_result(qtbot, tab)
+    monkeypatch.setattr(preview, "_no_audio_reason", lambda: "no sound output device")
+    tab.play()
+    tab.pause()
+    tab.play()
+    assert tab.caption.text().count("(no audio: no sound output device)") == 1
+    assert tab._player is None and tab._timer.isActive()
+    tab.pause()
+
+
+def test_the_real_player_plays_the_speech_where_there_is_a_sound_device(qtbot, tab):
+    import workbench.gui.preview_tab as preview
+
+    wav = espeak_result(qtbot, tab)
+    reason = preview._no_audio_reason()
+    if reason is not None:
+        pytest.skip(f"no audio here: {reason}")
+    from PySide6.QtMultimedia import QMediaPlayer
+
+    tab.slider.setValue(tab.result.animation.n_frames // 2)
+    tab.play()
     player = tab._player
     assert Path(player.source().toLocalFile()) == wav
     qtbot.waitUntil(lambda: player.playbackState() == QMediaPlayer.PlaybackState.PlayingState

@@ -250,19 +250,19 @@ class PreviewTab(QWidget):
             self.slider.setValue(f)
 
     def _start_audio(self) -> None:
-        """Play the speech from the picture's time (see :meth:`_clock_ms`)."""
+        """Play the speech from the picture's time (see :meth:`_clock_ms`).  Without QtMultimedia or
+        without a sound output device the picture plays alone and the caption says why (a media
+        player on no device crashed now and then in Qt's FFmpeg backend: it is never made)."""
         wav = self.result.audio_wav
         if wav is None:
             return
-        try:
-            from PySide6.QtMultimedia import QAudioOutput, QMediaPlayer
-        except ImportError:
-            self.caption.setText(self.caption.text() + "  (no audio: QtMultimedia is not available)")
-            return
         if self._player is None:
-            self._player = QMediaPlayer(self)
-            self._audio = QAudioOutput(self)
-            self._player.setAudioOutput(self._audio)
+            missing = _no_audio_reason()
+            if missing is not None:
+                if "(no audio:" not in self.caption.text():
+                    self.caption.setText(self.caption.text() + f"  (no audio: {missing})")
+                return
+            self._player, self._audio = self._make_player()
             self._player.mediaStatusChanged.connect(self._audio_loaded)
         url = QUrl.fromLocalFile(str(wav))
         if self._player.source() != url:
@@ -272,6 +272,15 @@ class PreviewTab(QWidget):
             return
         self._player.setPosition(self._clock_ms())
         self._player.play()
+
+    def _make_player(self):
+        """A media player and its audio output, children of the tab."""
+        from PySide6.QtMultimedia import QAudioOutput, QMediaPlayer
+
+        player = QMediaPlayer(self)
+        audio = QAudioOutput(self)
+        player.setAudioOutput(audio)
+        return player, audio
 
     def _audio_loaded(self, status) -> None:
         from PySide6.QtMultimedia import QMediaPlayer
@@ -286,6 +295,8 @@ class PreviewTab(QWidget):
 
     def shutdown(self) -> None:
         self.pause()
+        if self._player is not None:
+            self._player.stop()
         if self.real is not None:
             self.real.close()
             self.real = None
@@ -300,3 +311,14 @@ class PreviewTab(QWidget):
         if path:
             self.timing_file.setText(path)
             self.timing.setCurrentIndex(list(TIMING_SOURCES).index("file"))
+
+
+def _no_audio_reason() -> str | None:
+    """Why the speech cannot be heard here (None: it can)."""
+    try:
+        from PySide6.QtMultimedia import QMediaDevices
+    except ImportError:
+        return "QtMultimedia is not available"
+    if QMediaDevices.defaultAudioOutput().isNull():
+        return "no sound output device"
+    return None
