@@ -7,9 +7,10 @@ arguments.  With ``jobs <= 1`` (or one piece) everything runs here, in order, an
 ``progress`` keyword is given the caller's (``pass_progress``), so its own frame loop reports inside
 the step.  A worker's exception is raised here, as the first one to complete.
 
-When ``progress`` raises (:class:`db.errors.Cancelled` from the GUI's cancel button, or Ctrl-C),
-the pieces not started yet are dropped and only the running ones are waited for, so a cancelled
-build stops after the takes in hand, not after the whole stage.
+Pieces are handed to the pool one per free worker (never queued ahead: the executor would start a
+queued piece even after it was cancelled), so when ``progress`` raises (:class:`db.errors.Cancelled`
+from the GUI's cancel button, or Ctrl-C) at most ``jobs`` pieces are running; only they are waited
+for, and a cancelled build stops after the takes in hand, not after the whole stage.
 
 Workers are forked from the main thread (cheap: they inherit the imported modules and the video
 probes).  Called from another thread (the GUI runs its steps in a thread pool) they come from a
@@ -23,7 +24,7 @@ import multiprocessing
 import os
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from db.progress import Progress, silent
@@ -41,15 +42,29 @@ def run_jobs(job: Callable[..., Any], arguments: Sequence[tuple], jobs: int, sta
         progress(stage, total, total)
         return results
     progress(stage, 0, total)
+    todo = iter(enumerate(arguments))
     with ProcessPoolExecutor(max_workers=min(jobs, total), mp_context=_context(job)) as pool:
-        futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
+        running: dict = {}
+
+        def hand_out() -> None:  # the next piece, to the worker that just became free
+            for i, args in todo:
+                running[pool.submit(job, *args)] = i
+                return
+
+        for _ in range(min(jobs, total)):
+            hand_out()
+        done = 0
         try:
-            for done, fut in enumerate(as_completed(futures), start=1):
-                results[futures[fut]] = fut.result()
-                progress(stage, done, total)
+            while running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    results[running.pop(fut)] = fut.result()
+                    done += 1
+                    progress(stage, done, total)
+                    hand_out()
         except BaseException:
-            for fut in futures:
-                fut.cancel()  # the pieces not started; the running ones finish (the pool waits for them)
+            for fut in running:
+                fut.cancel()  # nothing is queued: the running pieces finish (the pool waits for them)
             raise
     return results
 

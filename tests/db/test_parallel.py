@@ -65,7 +65,9 @@ def test_cancelling_drops_the_pieces_not_started(tmp_path):
 
     with pytest.raises(Cancelled):
         run_jobs(sleep_and_mark, [(str(tmp_path), i) for i in range(12)], 2, "sleeping", cancel_after_first)
-    assert 1 <= len(list(tmp_path.glob("*.done"))) <= 6  # 12 would be the whole stage
+    # the two running when the first finished, however late the cancel is seen (12: the whole stage;
+    # with the executor's queue ahead of the workers it was up to 7 on a loaded machine)
+    assert len(list(tmp_path.glob("*.done"))) == 2
 
 
 def parent_pid(_: int) -> int:
