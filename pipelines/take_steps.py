@@ -20,6 +20,7 @@ matches its inputs.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -97,15 +98,24 @@ def _scale_key(scales: dict[str, WorkingScale]) -> dict:
     return {"work_px": {cam: list(s.work_px) for cam, s in scales.items()}}
 
 
+#: A pixel figure in a labeling flag (``"reprojection error 0.7 px"``).
+_PX_FIGURE = re.compile(r"(\d+(?:\.\d+)?) px\b")
+
+
 def _labels_converted(labels, names: list[str], scales: dict[str, WorkingScale], to_full: bool):
     """``labels`` (:class:`pipelines.labeling.Labels`) with their image positions in the video's own
-    pixels (``to_full``) or in working pixels."""
+    pixels (``to_full``) or in working pixels; going to full pixels the flags' pixel figures are
+    converted too (by the largest factor: a flag quotes its marker's worst view)."""
     def conv(uv):
         if uv is None:
             return None
         return np.stack([(scales[cam].to_full if to_full else scales[cam].to_work)(uv[c])
                          for c, cam in enumerate(names)])
-    return replace(labels, uv_px=conv(labels.uv_px), expected_uv_px=conv(labels.expected_uv_px))
+    flagged = labels.flagged
+    factor = max(s.length_factor for s in scales.values())
+    if to_full and factor != 1.0:
+        flagged = [(m, _PX_FIGURE.sub(lambda x: f"{float(x.group(1)) * factor:.1f} px", why)) for m, why in flagged]
+    return replace(labels, uv_px=conv(labels.uv_px), expected_uv_px=conv(labels.expected_uv_px), flagged=flagged)
 
 
 def _detections_converted(det, scale: WorkingScale, to_full: bool):

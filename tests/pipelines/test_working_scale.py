@@ -100,3 +100,18 @@ def test_a_backward_run_on_shrunk_frames_agrees_with_the_truth(hd_video):
     track = SSDTracker().track(path, scene.uv_px[last], start_frame=last, direction=-1, work_height_px=480)
     err = np.linalg.norm(track.uv_px - scene.uv_px[track.frames], axis=-1)
     assert np.nanmedian(err) < 0.2
+
+
+def test_labels_come_back_in_full_pixels_with_their_flags_figures():
+    from pipelines.labeling import Labels
+    from pipelines.take_steps import _labels_converted
+
+    scales = {"front": WorkingScale.for_height((1440, 720), 480), "left": WorkingScale.for_height((1440, 720), 480)}
+    uv = np.array([[[10.0, 20.0]], [[np.nan, np.nan]]])
+    flag = ("chin_c", "low confidence 0.41: reprojection error 0.8 px; check it")  # in working px
+    labels = Labels(uv, np.zeros((1, 3)), np.ones(1), [flag])
+    full = _labels_converted(labels, ["front", "left"], scales, to_full=True)
+    assert np.allclose(full.uv_px[0, 0], [15.25, 30.25]) and np.isnan(full.uv_px[1]).all()
+    assert full.flagged == [("chin_c", "low confidence 0.41: reprojection error 1.2 px; check it")]
+    back = _labels_converted(full, ["front", "left"], scales, to_full=False)
+    assert np.allclose(back.uv_px[0, 0], [10.0, 20.0]) and back.flagged == full.flagged
