@@ -81,13 +81,13 @@ def template_path(ws: Workspace, draft: bool = False):
     return ws.root / ("speaker_template_draft.json" if draft else "speaker_template.json")
 
 
-def working_scales(take: Take, cameras: CameraSet, work_height_px: int | None) -> dict[str, WorkingScale]:
-    """How the marker steps see each view of ``take``: shrunk to ``work_height_px`` lines where the
-    video is taller (:mod:`pipelines.working_scale`; None = as recorded)."""
+def working_scales(take: Take, cameras: list[str], work_height_px: int | None) -> dict[str, WorkingScale]:
+    """How the marker steps see the views ``cameras`` (names) of ``take``: shrunk to
+    ``work_height_px`` lines where the video is taller (:mod:`pipelines.working_scale`; None = as
+    recorded)."""
     from pipelines.video import probe_video
 
-    return {cam: WorkingScale.for_height(probe_video(take.videos[cam]).size_px, work_height_px)
-            for cam in cameras.names}
+    return {cam: WorkingScale.for_height(probe_video(take.videos[cam]).size_px, work_height_px) for cam in cameras}
 
 
 def _scale_key(scales: dict[str, WorkingScale]) -> dict:
@@ -135,7 +135,7 @@ def label_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, ca
 
     paths = take_paths(ws, take)
     names = list(cameras.names)
-    scales = working_scales(take, cameras, work_height_px)
+    scales = working_scales(take, names, work_height_px)
     fp = fingerprint([take.videos[c] for c in names], {"step": "label", "version": STEP_VERSIONS["label"],
                                                          "layout": layout.names, **_scale_key(scales)}, [calib_fp])
     if ws.up_to_date(paths["labels_pass1"], fp):
@@ -179,7 +179,7 @@ def relabel_take(ws: Workspace, take: Take, cameras: CameraSet, layout: Layout, 
     names = list(cameras.names)
     labels = Labels(first["uv_px"], first["xyz_mm"], first["confidence"], [tuple(f) for f in first["flagged"]])
     if template is not None:
-        scales = working_scales(take, cameras, work_height_px)
+        scales = working_scales(take, names, work_height_px)
         dets = {cam: _detections_converted(
                     Detections(*(np.asarray(first["detections"][cam][a], float).reshape(shape) for a, shape in
                                  (("uv_px", (-1, 2)), ("diameter_px", -1), ("contrast", -1), ("score", -1)))),
@@ -235,9 +235,9 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     paths = take_paths(ws, take)
     labels = load_labels(ws, take)
     names = labels["cameras"]
-    work = {} if work_height_px is None else {"work_height_px": int(work_height_px)}
-    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], **tracker.as_dict(), **work},
-                     [label_fp])
+    scales = working_scales(take, names, work_height_px)
+    fp = fingerprint([], {"step": "track", "version": STEP_VERSIONS["track"], **tracker.as_dict(),
+                          **_scale_key(scales)}, [label_fp])
     if ws.up_to_date(paths["tracks"], fp):
         return fp
     impl = tracker.make()
@@ -286,7 +286,8 @@ def triangulation_outlier_px(take: Take, cameras: CameraSet, work_height_px: int
 
     if work_height_px is None:
         return OUTLIER_PX
-    return OUTLIER_PX * max(s.length_factor for s in working_scales(take, cameras, work_height_px).values())
+    scales = working_scales(take, list(cameras.names), work_height_px)
+    return OUTLIER_PX * max(s.length_factor for s in scales.values())
 
 
 def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,
