@@ -278,16 +278,22 @@ def edits_fingerprint(ws: Workspace, take: Take) -> str:
     return fingerprint([path] if path.exists() else [], {"step": "edits"})
 
 
+def pixel_scale(take: Take, cameras: list[str], work_height_px: int | None) -> float:
+    """The videos' own pixels per working pixel for ``take``'s views ``cameras`` (the largest
+    factor of :func:`working_scales`; 1.0 as recorded): what a pixel threshold tuned at the working
+    size (480 lines) is multiplied by on full-resolution positions."""
+    if work_height_px is None:
+        return 1.0
+    return max(s.length_factor for s in working_scales(take, cameras, work_height_px).values())
+
+
 def triangulation_outlier_px(take: Take, cameras: CameraSet, work_height_px: int | None) -> float:
     """The triangulation's outlier distance for ``take``'s full-resolution tracks, px:
-    :data:`pipelines.triangulation.OUTLIER_PX` (tuned in working pixels, like the tracker) times the
-    largest factor of its views' working scales (:func:`working_scales`)."""
+    :data:`pipelines.triangulation.OUTLIER_PX` (tuned in working pixels, like the tracker) times
+    :func:`pixel_scale`."""
     from pipelines.triangulation import OUTLIER_PX
 
-    if work_height_px is None:
-        return OUTLIER_PX
-    scales = working_scales(take, list(cameras.names), work_height_px)
-    return OUTLIER_PX * max(s.length_factor for s in scales.values())
+    return OUTLIER_PX * pixel_scale(take, list(cameras.names), work_height_px)
 
 
 def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,

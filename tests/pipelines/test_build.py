@@ -187,6 +187,8 @@ def test_a_working_height_runs_the_marker_steps_on_shrunk_frames_and_stores_full
     assert abs(np.median(diameters(work)) - np.median(diameters(root / "work"))) < 1.0  # full pixels too
     session = UnitSession.open(root, unit, work_dir=work)
     assert session.work_height_px == 360
+    assert session.pixel_scale == pytest.approx(480 / 360)  # the GUI's pixel thresholds grow by it
+    assert UnitSession.open(root, unit).pixel_scale == 1.0
     points = np.load(work / "units" / unit / "points.npz")
     session._retriangulate(np.arange(session.frames))  # as after an edit: the build's outlier distance
     assert np.array_equal(session.used, points["used"])

@@ -21,7 +21,8 @@ from workbench.gui.worker import StepRunner
 from workbench.session import FillGap, FrameSource, MarkNotVisible, MoveMarker, Retrack, SwapMarkers
 from workbench.session.unit import SessionEvent, UnitSession
 
-#: A view whose tracks lie farther than this from the reprojections (max over markers) is shown in red.
+#: A view whose tracks lie farther than this from the reprojections (max over markers) is shown in red
+#: (px at 480 lines; times the build's working scale on taller video: ``UnitSession.pixel_scale``).
 BAD_VIEW_PX = 2.0
 
 
@@ -203,7 +204,7 @@ class TracksTab(QWidget):
             return
         worst = int(np.nanargmax(d))
         median = float(np.median(d[np.isfinite(d)]))
-        colour = "#d02020" if d[worst] > BAD_VIEW_PX else "#208020"
+        colour = "#d02020" if d[worst] > BAD_VIEW_PX * self.session.pixel_scale else "#208020"
         self.titles[c].setText(f"<b>{name}</b> &nbsp; track vs reprojection: median {median:.2f} px, "
                                f"<span style='color:{colour}'>max {d[worst]:.2f} px "
                                f"({self.session.marker_names[worst]})</span>")

@@ -1,8 +1,8 @@
 """An opened capture folder: its takes, their status, and the unit being edited (no Qt).
 
-The status of a take comes from :func:`pipelines.build.take_status` (the build decides what
-"tracked", "flagged", "fixed" and "exported" mean).  Until that module is installed the session
-reads the working folder itself with the same vocabulary (:func:`unit_status`).
+The status of a take is read from the build's working folder (:func:`unit_status`: "not run",
+"tracked", "flagged", "fixed").  Its pixel thresholds are tuned at 480 lines like the marker steps
+and grow with the build's working scale on taller video (:func:`pipelines.take_steps.pixel_scale`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from workbench.session.unit import LOW_CONFIDENCE, UnitSession
 STATES = ("not run", "tracked", "flagged", "fixed", "exported")
 #: A unit is flagged when more than this fraction of its 2D positions are missing.
 MAX_MISSING_FRACTION = 0.05
-#: ... or when a triangulated point's reprojection error exceeds this (pixels).
+#: ... or when a triangulated point's reprojection error exceeds this (pixels at 480 lines; times the
+#: working scale's factor on taller video).
 MAX_REPROJ_ERR_PX = 2.0
 
 
@@ -34,16 +35,9 @@ class UnitStatus:
 
 
 def unit_status(capture: Capture, workspace: Workspace, take: Take) -> UnitStatus:
-    """The take's status: the build's own verdict when :mod:`pipelines.build` is installed."""
-    try:
-        from pipelines.build import take_status
-    except ImportError:
-        return _status_from_files(workspace, take)
-    status = take_status(capture, workspace, take)
-    return UnitStatus(str(status.state), [str(p) for p in status.problems])
+    """The take's status from its files in the working folder (see the module docstring)."""
+    from pipelines.take_steps import pixel_scale
 
-
-def _status_from_files(workspace: Workspace, take: Take) -> UnitStatus:
     folder = workspace.take_dir(take.kind, take.name)
     tracks_path = folder / "tracks.npz"
     if not tracks_path.exists():
@@ -69,7 +63,10 @@ def _status_from_files(workspace: Workspace, take: Take) -> UnitStatus:
     points = folder / "points.npz"
     if points.exists():
         err = workspace.load_arrays(points).get("reproj_err_px")
-        if err is not None and np.isfinite(err).any() and np.nanmax(err) > MAX_REPROJ_ERR_PX:
+        height = int(arrays["work_height_px"]) if "work_height_px" in arrays else -1
+        cams = [str(c) for c in arrays["cameras"]] if "cameras" in arrays else list(capture.cameras)
+        limit = MAX_REPROJ_ERR_PX * pixel_scale(take, cams, height if height > 0 else None)
+        if err is not None and np.isfinite(err).any() and np.nanmax(err) > limit:
             problems.append(f"reprojection error up to {np.nanmax(err):.1f} px")
     edits_path = folder / "edits.jsonl"
     if edits_path.exists() and edits_path.stat().st_size > 0:

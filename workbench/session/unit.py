@@ -108,10 +108,8 @@ class UnitSession:
         path = self.workspace.calibration_path
         if not path.exists():
             return None
-        try:
-            from pipelines.cameras import CameraSet
-        except ImportError:
-            return None
+        from pipelines.cameras import CameraSet
+
         return CameraSet.load(path)
 
     def _load_tracks(self) -> None:
@@ -121,6 +119,7 @@ class UnitSession:
         self.has_tracks = path.exists()
         self.work_height_px = None
         self._outlier_px = None
+        self._pixel_scale = None
         if not self.has_tracks:
             first = self.take.videos[cams[0]]
             frames = probe_video(first).frames if first.exists() else 0
@@ -269,13 +268,13 @@ class UnitSession:
     # -- geometry ---------------------------------------------------------------------------------
     @property
     def can_triangulate(self) -> bool:
-        return self.cameras is not None and self.has_tracks and _triangulate_fn() is not None
+        return self.cameras is not None and self.has_tracks
 
     def _retriangulate(self, frames: np.ndarray) -> None:
         """Re-triangulate ``frames`` (n,) from the current 2D tracks (pipelines.triangulation)."""
         from pipelines.take_steps import triangulation_outlier_px
+        from pipelines.triangulation import triangulate
 
-        triangulate = _triangulate_fn()
         if self._outlier_px is None:  # as the build triangulated (its working height)
             self._outlier_px = triangulation_outlier_px(self.take, self.cameras, self.work_height_px)
         result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras(), outlier_px=self._outlier_px)
@@ -283,6 +282,16 @@ class UnitSession:
         self.reproj_err_px[frames] = result.reproj_err_px
         self.used[:, frames] = result.used
         self.has_points = True
+
+    @property
+    def pixel_scale(self) -> float:
+        """The videos' pixels per working pixel of the build (:func:`pipelines.take_steps.pixel_scale`;
+        1.0 as recorded): the GUI's pixel thresholds, tuned at 480 lines, are multiplied by it."""
+        if self._pixel_scale is None:
+            from pipelines.take_steps import pixel_scale
+
+            self._pixel_scale = pixel_scale(self.take, list(self.camera_names), self.work_height_px)
+        return self._pixel_scale
 
     def _ordered_cameras(self):
         """The calibration's cameras in the order of the tracks' views."""
@@ -326,11 +335,3 @@ class UnitSession:
         edited = np.flatnonzero(placed)
         ahead = edited[edited > frame] if direction > 0 else edited[edited < frame][::-1]
         return int(ahead[0]) if len(ahead) else None
-
-
-def _triangulate_fn():
-    try:
-        from pipelines.triangulation import triangulate
-    except ImportError:
-        return None
-    return triangulate
