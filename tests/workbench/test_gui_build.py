@@ -150,6 +150,54 @@ def test_3d_view_renders_the_current_frame(qtbot, capture):
     w.close()
 
 
+def test_3d_view_draws_every_frame_anew():
+    """A screenshot alone returned the first frame's picture for every later frame (pyvista redraws
+    on its own only when it notices a change; new point coordinates were not one): the 3D view
+    showed frame 0 whatever the slider said."""
+    reason = _rendering_available()
+    if reason:
+        pytest.skip(reason)
+    from workbench.gui.view3d import PointRenderer
+
+    r = PointRenderer()
+    try:
+        xyz = np.random.default_rng(0).normal(size=(56, 3)) * 30
+        first = r.render(xyz, xyz, np.zeros(56), head_frame=True)
+        moved = r.render(xyz + [15.0, 0.0, 0.0], xyz, np.zeros(56), head_frame=True)
+        again = r.render(xyz, xyz, np.zeros(56), head_frame=True)
+    finally:
+        r.close()
+    assert np.abs(first.astype(int) - moved).max() > 100
+    assert np.abs(first.astype(int) - again).mean() < 0.5 * np.abs(first.astype(int) - moved).mean()
+
+
+def test_3d_view_colours_errors_against_the_range_it_is_given():
+    """The error colour's range follows the build's working scale (``UnitSession.pixel_scale``): the
+    same 3 px error is red against 480-line video's 2 px and green-yellow against a 1080p build's
+    4.5 px, and red again when the range goes back."""
+    reason = _rendering_available()
+    if reason:
+        pytest.skip(reason)
+    from workbench.gui.view3d import PointRenderer
+
+    r = PointRenderer()
+    try:
+        xyz = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, 20.0, 0.0]])
+        err = np.full(3, 3.0)
+        images = [r.render(xyz, xyz, err, head_frame=True, err_range_px=top).astype(float) for top in (2.0, 4.5, 2.0)]
+    finally:
+        r.close()
+    bar = images[0].shape[0] * 3 // 4  # the colour bar below, the same in every picture
+
+    def redness(img):
+        top = img[:bar]
+        coloured = (top.max(axis=-1) - top.min(axis=-1)) > 60  # the points, not the grey background
+        return float((top[..., 0] - top[..., 1])[coloured].mean())
+
+    assert redness(images[0]) > redness(images[1]) + 50
+    assert abs(redness(images[2]) - redness(images[0])) < 5
+
+
 def test_3d_view_without_rendering_shows_the_reason(qtbot, monkeypatch):
     from workbench.gui import view3d
     from workbench.gui.view3d import View3D

@@ -32,7 +32,7 @@ from workbench.gui.help import SHORTCUTS, ShortcutsDialog
 from workbench.gui.preview_tab import PreviewTab
 from workbench.gui.tracks_tab import TracksTab
 from workbench.gui.units_panel import UnitsPanel
-from workbench.gui.view3d import View3D
+from workbench.gui.view3d import ERR_RANGE_PX, View3D
 from workbench.gui.worker import StepRunner
 from workbench.session import CaptureSession
 from workbench.session import steps as gui_steps
@@ -272,7 +272,8 @@ class MainWindow(QMainWindow):
             return
         f = self.tracks.frame
         self.view3d.show_points(unit.xyz_mm[f], unit.reproj_err_px[f], unit.capture.layout,
-                                f"{unit.name} frame {f}:", neutral_mm=unit.neutral_mm)
+                                f"{unit.name} frame {f}:", neutral_mm=unit.neutral_mm,
+                                err_range_px=ERR_RANGE_PX * unit.pixel_scale)
 
     # -- build steps ------------------------------------------------------------------------------
     def _run(self, label: str, job, reload: bool = True) -> bool:

@@ -8,7 +8,8 @@ rendering is unavailable (no EGL/OSMesa) the panel shows the reason instead of a
 The points are brought into the canonical head frame (x to the speaker's left, y up, z out of
 the face) by the rigid fit of :func:`pipelines.normalization.canonical_from_neutral`, so the head
 always faces the viewer; without three rigid markers the world (front camera) frame is shown.
-Colours: reprojection error (green 0 px .. red :data:`ERR_RANGE_PX`); grey dots are the
+Colours: reprojection error (green 0 px .. red :data:`ERR_RANGE_PX`, times the build's working
+scale on taller video: ``UnitSession.pixel_scale``); grey dots are the
 layout's neutral shape; a line joins each marker to its neutral place.
 """
 
@@ -49,17 +50,19 @@ class PointRenderer:
             [np.full(k, 2), np.arange(0, 2 * k, 2), np.arange(1, 2 * k, 2)]).ravel())
         self.plotter.add_mesh(self._neutral, color="#8a8a8a", point_size=7, render_points_as_spheres=True)
         self.plotter.add_mesh(self._lines, color="#c0c0c0", line_width=1)
-        self.plotter.add_mesh(self._points, scalars="err", cmap="RdYlGn_r", clim=(0.0, ERR_RANGE_PX),
+        self._coloured = self.plotter.add_mesh(self._points, scalars="err", cmap="RdYlGn_r", clim=(0.0, ERR_RANGE_PX),
                               point_size=11, render_points_as_spheres=True, nan_opacity=0.0,
                               scalar_bar_args={"title": "reprojection error (px)", "color": "white"})
         self._k = k
 
-    def render(self, xyz_mm: np.ndarray, neutral_mm: np.ndarray, err_px: np.ndarray, head_frame: bool) -> np.ndarray:
+    def render(self, xyz_mm: np.ndarray, neutral_mm: np.ndarray, err_px: np.ndarray, head_frame: bool,
+               err_range_px: float = ERR_RANGE_PX) -> np.ndarray:
         """``xyz_mm (K, 3)`` (NaN = not measured, drawn at its neutral place, transparent),
-        ``neutral_mm (K, 3)``, ``err_px (K,)`` -> (H, W, 3) uint8."""
+        ``neutral_mm (K, 3)``, ``err_px (K,)`` coloured green 0 .. red ``err_range_px`` -> (H, W, 3) uint8."""
         k = len(xyz_mm)
         if k != self._k:
             self._build(k)
+        self._coloured.GetMapper().SetScalarRange(0.0, err_range_px)  # the colours, and their bar
         seen = np.isfinite(xyz_mm).all(axis=1)
         pts = np.where(seen[:, None], xyz_mm, neutral_mm)
         self._points.points = pts
@@ -72,6 +75,7 @@ class PointRenderer:
         else:  # the front camera looks along +z, y down
             pos, up = centre + (90.0, -40.0, -420.0), (0.0, -1.0, 0.0)
         self.plotter.camera_position = [tuple(pos), tuple(centre), up]
+        self.plotter.render()  # a screenshot alone does not redraw after a change of the colour range only
         return np.asarray(self.plotter.screenshot(return_img=True))[..., :3].copy()
 
     def close(self) -> None:
@@ -121,9 +125,10 @@ class View3D(QWidget):
         self.last_image: np.ndarray | None = None
 
     def show_points(self, xyz_mm: np.ndarray, err_px: np.ndarray, layout, caption: str = "",
-                    neutral_mm: np.ndarray | None = None) -> None:
-        """Render world ``xyz_mm (K, 3)`` with reprojection errors ``err_px (K,)`` beside the neutral
-        shape ``neutral_mm (K, 3)`` (canonical head frame; default: the layout's)."""
+                    neutral_mm: np.ndarray | None = None, err_range_px: float = ERR_RANGE_PX) -> None:
+        """Render world ``xyz_mm (K, 3)`` with reprojection errors ``err_px (K,)`` (red from
+        ``err_range_px``) beside the neutral shape ``neutral_mm (K, 3)`` (canonical head frame;
+        default: the layout's)."""
         if self.unavailable:
             return
         pts, head = to_head_frame(np.asarray(xyz_mm, float), layout)
@@ -137,7 +142,7 @@ class View3D(QWidget):
         self.caption.setText(f"{caption}  {seen}/{len(pts)} markers triangulated; "
                              f"{'head frame' if head else 'front camera frame'}; grey: neutral shape")
         with self._lock:
-            self._pending = (pts, neutral, np.asarray(err_px, float), head)
+            self._pending = (pts, neutral, np.asarray(err_px, float), head, float(err_range_px))
             if self._busy:
                 return
             self._busy = True
