@@ -85,9 +85,7 @@ def working_scales(take: Take, cameras: list[str], work_height_px: int | None) -
     """How the marker steps see the views ``cameras`` (names) of ``take``: shrunk to
     ``work_height_px`` lines where the video is taller (:mod:`pipelines.working_scale`; None = as
     recorded)."""
-    from pipelines.video import probe_video
-
-    return {cam: WorkingScale.for_height(probe_video(take.videos[cam]).size_px, work_height_px) for cam in cameras}
+    return {cam: WorkingScale.of_video(take.videos[cam], work_height_px) for cam in cameras}
 
 
 def _scale_key(scales: dict[str, WorkingScale]) -> dict:
@@ -263,6 +261,13 @@ def track_take(ws: Workspace, take: Take, tracker: TrackerSettings, label_fp: st
     return fp
 
 
+def stored_work_height(tracks: dict) -> int | None:
+    """The working height ``tracks.npz`` (its arrays, :meth:`Workspace.load_arrays`) was made at:
+    None as recorded (stored as -1, or absent in tracks made before the working scale)."""
+    height = int(tracks["work_height_px"]) if "work_height_px" in tracks else -1
+    return height if height > 0 else None
+
+
 def load_tracks(ws: Workspace, take: Take, with_edits: bool = True) -> TrackSet:
     """The take's 2D tracks, with the operator's edits replayed (``with_edits``)."""
     data = ws.load_arrays(take_paths(ws, take)["tracks"])
@@ -287,23 +292,15 @@ def pixel_scale(take: Take, cameras: list[str], work_height_px: int | None) -> f
     return max(s.length_factor for s in working_scales(take, cameras, work_height_px).values())
 
 
-def triangulation_outlier_px(take: Take, cameras: CameraSet, work_height_px: int | None) -> float:
-    """The triangulation's outlier distance for ``take``'s full-resolution tracks, px:
-    :data:`pipelines.triangulation.OUTLIER_PX` (tuned in working pixels, like the tracker) times
-    :func:`pixel_scale`."""
-    from pipelines.triangulation import OUTLIER_PX
-
-    return OUTLIER_PX * pixel_scale(take, list(cameras.names), work_height_px)
-
-
 def triangulate_take(ws: Workspace, take: Take, cameras: CameraSet, track_fp: str,
                      progress: Progress = silent, work_height_px: int | None = None) -> str:
     """Triangulate the edited tracks to world 3D.  The tracks are in the videos' own pixels; with a
-    working scale (``work_height_px``) the outlier distance grows with it (:func:`triangulation_outlier_px`)."""
+    working scale (``work_height_px``) the outlier distance, tuned in working pixels like the tracker,
+    grows with it (:data:`pipelines.triangulation.OUTLIER_PX` times :func:`pixel_scale`)."""
     from pipelines.triangulation import OUTLIER_PX, triangulate
 
     paths = take_paths(ws, take)
-    outlier_px = triangulation_outlier_px(take, cameras, work_height_px)
+    outlier_px = OUTLIER_PX * pixel_scale(take, list(cameras.names), work_height_px)
     extra = {} if outlier_px == OUTLIER_PX else {"outlier_px": round(outlier_px, 6)}
     fp = fingerprint([], {"step": "triangulate", **extra}, [track_fp, edits_fingerprint(ws, take)])
     if ws.up_to_date(paths["points"], fp):

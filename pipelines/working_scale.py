@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from pipelines.cameras import Camera, CameraSet
+from pipelines.video import probe_video
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,11 @@ class WorkingScale:
             return cls((w, h), (w, h))
         hh = int(work_height_px)
         return cls((w, h), (max(int(round(w * hh / h)), 1), hh))
+
+    @classmethod
+    def of_video(cls, video_path, work_height_px: int | None) -> WorkingScale:
+        """:meth:`for_height` of the frames of ``video_path`` (probed; the probe is remembered)."""
+        return cls.for_height(probe_video(video_path).size_px, work_height_px)
 
     @property
     def identity(self) -> bool:
@@ -78,10 +84,9 @@ class WorkingScale:
             return cam
         sx, sy = self.factor
         K = np.array(cam.K, float)
-        K[0, :] /= sx  # fx and skew
+        K[0, :2] /= sx  # fx and skew
         K[1, 1] /= sy
-        K[0, 2] = (cam.K[0, 2] + 0.5) / sx - 0.5
-        K[1, 2] = (cam.K[1, 2] + 0.5) / sy - 0.5
+        K[:2, 2] = self.to_work(cam.K[:2, 2])  # the principal point is a position like any other
         return replace(cam, K=K, size_px=self.work_px)
 
 

@@ -154,12 +154,6 @@ def check_request(video_path: str | Path, start_uv_px: np.ndarray, start_frame: 
     return uv, FrameRange(int(start_frame), stop, direction)
 
 
-def working_scale(video_path: str | Path, work_height_px: int | None) -> WorkingScale:
-    """How a tracker sees the frames of ``video_path``: shrunk to ``work_height_px`` lines when they are
-    taller (:mod:`pipelines.working_scale`; None = as recorded)."""
-    return WorkingScale.for_height(probe_video(video_path).size_px, work_height_px)
-
-
 def in_video_pixels(track: Track2D, scale: WorkingScale) -> Track2D:
     """``track``, made on working frames (``scale``), in the video's own pixels (in place): positions
     and the measured marker diameter converted, the working size recorded in ``settings["work_px"]``."""

@@ -18,7 +18,8 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
-from pipelines.tracking.base import Track2D, TrackStatus, check_request, in_video_pixels, stream_frames, working_scale
+from pipelines.tracking.base import Track2D, TrackStatus, check_request, in_video_pixels, stream_frames
+from pipelines.working_scale import WorkingScale
 
 #: Default LK window, px (square) and pyramid levels above the full resolution.
 DEFAULT_WIN_PX = 15
@@ -63,7 +64,7 @@ class LKTracker:
         """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` and
         ``expected_uv_px`` are accepted and unused: LK does not predict unseen markers)."""
         uv, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
-        scale = working_scale(video_path, work_height_px)
+        scale = WorkingScale.of_video(video_path, work_height_px)
         uv = scale.to_work(uv)
         out = Track2D.empty(len(frames), len(uv), frames.first_frame, self.settings)
         seeded = np.isfinite(uv).all(axis=1)

@@ -47,10 +47,11 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
-from pipelines.tracking.base import Track2D, check_request, in_video_pixels, stream_frames, working_scale
+from pipelines.tracking.base import Track2D, check_request, in_video_pixels, stream_frames
 from pipelines.tracking.guides import check_guide_groups
 from pipelines.tracking.ssd_params import match_confidence
 from pipelines.tracking.ssd_run import Run, check_complete
+from pipelines.working_scale import WorkingScale
 
 #: eq. 1, m: mask width, px (the paper gives no value; ours: a ~6 px marker and a ring of skin).
 DEFAULT_MASK_PX = 11
@@ -129,11 +130,10 @@ class SSDTracker:
         out = Track2D.empty(len(frames), len(uv0), frames.first_frame, self.settings)
         if not np.isfinite(uv0).all(axis=1).any():
             return out  # NaN in, NaN out: nothing to follow in this view
-        scale = working_scale(video_path, work_height_px)
+        scale = WorkingScale.of_video(video_path, work_height_px)
         expect = None if expect is None or not self.options["redetect"] else scale.to_work(expect)
-        run = Run(self, scale.to_work(uv0), groups, expect)
-        if self.marker_diameter_px is not None:
-            run.given_diameter_px = self.marker_diameter_px / scale.length_factor
+        diameter = None if self.marker_diameter_px is None else self.marker_diameter_px / scale.length_factor
+        run = Run(self, scale.to_work(uv0), groups, expect, diameter)
         stage = f"tracking {Path(video_path).name}"
         done = 0
         for index, gray in stream_frames(video_path, frames, scale):

@@ -75,10 +75,11 @@ def jumped(disp_px: np.ndarray, motion_px: np.ndarray, diameter_px: float) -> np
 class Run:
     """The state of one tracking run (one video, one direction)."""
 
-    def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray, expected: np.ndarray | None = None):
+    def __init__(self, tracker, uv0: np.ndarray, guide_groups: np.ndarray, expected: np.ndarray | None = None,
+                 diameter_px: float | None = None):
         self.t = tracker
         self.o = tracker.options
-        self.given_diameter_px = tracker.marker_diameter_px  # in working px (None: measured on the seed)
+        self.given_diameter_px = diameter_px  # in the frames' px (None: measured on the seed)
         self.half = tracker.mask_px // 2
         self.search_half = tracker.search_px // 2
         self.has_seed = np.isfinite(uv0).all(axis=1)

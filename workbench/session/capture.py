@@ -36,7 +36,7 @@ class UnitStatus:
 
 def unit_status(capture: Capture, workspace: Workspace, take: Take) -> UnitStatus:
     """The take's status from its files in the working folder (see the module docstring)."""
-    from pipelines.take_steps import pixel_scale
+    from pipelines.take_steps import pixel_scale, stored_work_height
 
     folder = workspace.take_dir(take.kind, take.name)
     tracks_path = folder / "tracks.npz"
@@ -63,9 +63,8 @@ def unit_status(capture: Capture, workspace: Workspace, take: Take) -> UnitStatu
     points = folder / "points.npz"
     if points.exists():
         err = workspace.load_arrays(points).get("reproj_err_px")
-        height = int(arrays["work_height_px"]) if "work_height_px" in arrays else -1
         cams = [str(c) for c in arrays["cameras"]] if "cameras" in arrays else list(capture.cameras)
-        limit = MAX_REPROJ_ERR_PX * pixel_scale(take, cams, height if height > 0 else None)
+        limit = MAX_REPROJ_ERR_PX * pixel_scale(take, cams, stored_work_height(arrays))
         if err is not None and np.isfinite(err).any() and np.nanmax(err) > limit:
             problems.append(f"reprojection error up to {np.nanmax(err):.1f} px")
     edits_path = folder / "edits.jsonl"

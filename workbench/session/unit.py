@@ -118,7 +118,6 @@ class UnitSession:
         cams = tuple(self.capture.cameras)
         self.has_tracks = path.exists()
         self.work_height_px = None
-        self._outlier_px = None
         self._pixel_scale = None
         if not self.has_tracks:
             first = self.take.videos[cams[0]]
@@ -130,9 +129,10 @@ class UnitSession:
         stored_cams = tuple(str(c) for c in arrays.get("cameras", cams))
         self.tracks = TrackSet(stored_cams, stored, np.array(arrays["uv_px"], dtype=float),
                                np.array(arrays["confidence"], dtype=float))
+        from pipelines.take_steps import stored_work_height
+
         # the height the build tracked at (pipelines.working_scale): a re-track sees the frames as it did
-        height = int(arrays["work_height_px"]) if "work_height_px" in arrays else -1
-        self.work_height_px = height if height > 0 else None
+        self.work_height_px = stored_work_height(arrays)
         self.tracked = self.tracks.copy()
         done, undone = self.log.replay(self.tracks)
         self._done, self._undone = done[-self.max_history:], undone[-self.max_history:]
@@ -272,12 +272,11 @@ class UnitSession:
 
     def _retriangulate(self, frames: np.ndarray) -> None:
         """Re-triangulate ``frames`` (n,) from the current 2D tracks (pipelines.triangulation)."""
-        from pipelines.take_steps import triangulation_outlier_px
-        from pipelines.triangulation import triangulate
+        from pipelines.triangulation import OUTLIER_PX, triangulate
 
-        if self._outlier_px is None:  # as the build triangulated (its working height)
-            self._outlier_px = triangulation_outlier_px(self.take, self.cameras, self.work_height_px)
-        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras(), outlier_px=self._outlier_px)
+        # the build's outlier distance (its working height)
+        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras(),
+                             outlier_px=OUTLIER_PX * self.pixel_scale)
         self.xyz_mm[frames] = result.xyz_mm
         self.reproj_err_px[frames] = result.reproj_err_px
         self.used[:, frames] = result.used
