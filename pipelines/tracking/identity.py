@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipelines.tracking.kernels import any_within
+
 #: Two tracks closer than this fraction of the marker diameter are on the same blob (ours).
 SAME_BLOB_FRACTION = 0.6
 
@@ -27,10 +29,10 @@ def resolve_conflicts(uv_px: np.ndarray, cost: np.ndarray, min_separation_px: fl
     if len(idx) < 2:
         return keep
     pts = uv_px[idx]
+    if not any_within(np.ascontiguousarray(pts, np.float64), float(min_separation_px)):
+        return keep  # the usual frame: every track clear of the others (checked compiled, no K x K table)
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
     np.fill_diagonal(d, np.inf)
-    if not (d < min_separation_px).any():
-        return keep
     order = np.argsort(np.nan_to_num(cost[idx], nan=np.inf), kind="stable")
     kept_local = np.zeros(len(idx), bool)
     for i in order:

@@ -1,5 +1,7 @@
 """Compiled per-marker kernels of the SSD tracker (numba): each is one plain loop over markers and
-pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions).
+pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions);
+:func:`quick` and :func:`settle` are whole stages of one tracking step, called by
+:mod:`pipelines.tracking.ssd_follow` (a step's cost was mostly the Python between the kernels).
 
 Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` float32 is a frame crop
 (:class:`~pipelines.tracking.patches.FrameView` ``.img``); positions ``uv (N, 2)`` float64 are
@@ -214,39 +216,56 @@ def template_model(templates, w):
 
 
 @njit(cache=True)
+def _tap(img, k, p, ix0, ix1, fx, iy0, iy1, fy):
+    """The bilinear sample at flat patch index ``k`` (row-major, ``P = p``) from the taps of
+    :func:`_axis`: the same arithmetic as :func:`_sample_into` for that pixel."""
+    r, c = k // p, k % p
+    a, b, ty, tx = iy0[r], iy1[r], fy[r], fx[c]
+    top = (1.0 - tx) * img[a, ix0[c]] + tx * img[a, ix1[c]]
+    bot = (1.0 - tx) * img[b, ix0[c]] + tx * img[b, ix1[c]]
+    return (1.0 - ty) * top + ty * bot
+
+
+@njit(cache=True)
 def appearance(img, uv, half, centre_i, near_i, ring_i):
     """Per marker, from one (P, P) patch: the median of the near ring (flat indices ``near_i``) minus
     the mean of the centre disc (``centre_i``), and the fraction of the outer ring (``ring_i``) at
     least half as dark as the centre relative to its 90th-percentile value (``np.partition``'s
-    ``int(0.9 * (R - 1))``-th).  Returns darkness (N,) and dark_ring (N,)."""
+    ``int(0.9 * (R - 1))``-th).  Only the pixels of the three masks are sampled (a third of the
+    patch).  Returns darkness (N,) and dark_ring (N,)."""
     n, p = uv.shape[0], 2 * half + 1
     darkness = np.empty(n)
     dark_ring = np.empty(n)
-    buf = np.empty(p * p)
     near = np.empty(near_i.size)
     ring = np.empty(ring_i.size)
     kth = int(0.9 * (ring_i.size - 1))
     ix0, ix1, iy0, iy1 = (np.empty(p, np.int64), np.empty(p, np.int64), np.empty(p, np.int64),
                           np.empty(p, np.int64))
     fx, fy = np.empty(p), np.empty(p)
+    h, w = img.shape
     for i in range(n):
-        _sample_into(img, uv[i, 0], uv[i, 1], half, ix0, ix1, fx, iy0, iy1, fy, buf)
+        u, v = uv[i, 0], uv[i, 1]
+        if not (np.isfinite(u) and np.isfinite(v)):
+            darkness[i] = dark_ring[i] = np.nan
+            continue
+        _axis(u, half, w, ix0, ix1, fx)
+        _axis(v, half, h, iy0, iy1, fy)
         centre = 0.0
         for k in centre_i:
-            centre += buf[k]
+            centre += _tap(img, k, p, ix0, ix1, fx, iy0, iy1, fy)
         centre /= centre_i.size
         for j in range(near_i.size):
-            near[j] = buf[near_i[j]]
+            near[j] = _tap(img, near_i[j], p, ix0, ix1, fx, iy0, iy1, fy)
         darkness[i] = np.median(near) - centre
         for j in range(ring_i.size):
-            ring[j] = buf[ring_i[j]]
+            ring[j] = _tap(img, ring_i[j], p, ix0, ix1, fx, iy0, iy1, fy)
         bright = np.sort(ring)[kth]
         half_depth = 0.5 * max(bright - centre, 1e-6)
         count = 0
         for j in range(ring_i.size):
             if bright - ring[j] >= half_depth:
                 count += 1
-        dark_ring[i] = count / ring_i.size if np.isfinite(centre) else np.nan
+        dark_ring[i] = count / ring_i.size
     return darkness, dark_ring
 
 
@@ -322,3 +341,145 @@ def guided_motion(disp, order, allowed, n_guides):
             motion[r, 0] /= counts[r]
             motion[r, 1] /= counts[r]
     return motion, counts
+
+
+@njit(cache=True)
+def any_within(uv, separation):
+    """Whether two of the points ``uv (N, 2)`` (finite) lie closer than ``separation``: the distance
+    as ``np.linalg.norm`` gives it (``sqrt(du^2 + dv^2)``), so the answer is the table's to the bit."""
+    n = uv.shape[0]
+    for a in range(n):
+        for b in range(a + 1, n):
+            du = uv[a, 0] - uv[b, 0]
+            dv = uv[a, 1] - uv[b, 1]
+            if np.sqrt(du * du + dv * dv) < separation:
+                return True
+    return False
+
+
+#: :func:`settle`'s verdicts per marker.
+SETTLED, SLID, FADED = 0, 1, 2
+
+
+@njit(cache=True)
+def _clip01(x):
+    """``np.clip(x, 0, 1)``, NaN kept."""
+    return x if x != x else min(max(x, 0.0), 1.0)
+
+
+@njit(cache=True)
+def settle(img, x0, y0, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a_std, tmpl, w,
+           half, app_half, centre_i, near_i, ring_i, seed_contrast, ring_lim, drift, occlusion,
+           drift_agree, max_residual, fallback, min_ratio, full_ratio, tol):
+    """The end of one tracking step for N followed markers (:func:`pipelines.tracking.ssd_follow.follow`):
+    sub-pixel refinement of the block-matched ones, confidence and verdict.
+
+    ``img`` the frame crop (origin ``x0, y0`` frame px, frame ``width x height``); ``found (N, 2)``
+    frame px and ``res (N,)``: the fast path's results where ``done (N,)``, block-match positions
+    elsewhere; ``rows (N,)`` the markers' rows in the anchor model ``a_t0 (K, P, P)``, ``a_grad_w
+    (K, 2, P*P)``, ``a_hinv (K, 2, 2)``, ``a_std (K,)`` (:func:`template_model`); ``tmpl (N, P, P)``
+    the previous-frame templates; ``w (P, P)`` unit weights; ``half`` the template half width;
+    ``app_half`` and the three masks: :func:`appearance`'s; ``seed_contrast (K,)``, ``ring_lim (K,)``
+    by row.  With ``drift``, a block match is refined against its anchor (4 iterations, 2 px at most)
+    and kept when it lands within ``drift_agree`` px with a residual at most ``max_residual``;
+    otherwise (and for every block match without ``drift``) it is refined against its previous-frame
+    template and its confidence is multiplied by ``fallback`` (with ``drift`` only).  Confidence:
+    ``(1 - (res / max_residual)^2)`` times the contrast ramp from ``min_ratio`` to ``full_ratio``
+    (both clipped to [0, 1]).  Verdict: ``SLID`` when the window leaves the frame or (``occlusion``)
+    the residual exceeds ``max_residual`` or the ring is darker than its limit, ``FADED`` when
+    (``occlusion``) the darkness fell below ``min_ratio`` of the seed's (the frame test wins), else
+    ``SETTLED``.  Returns found (N, 2) frame px, res (N,), confidence (N,), verdict (N,) int64."""
+    n = found.shape[0]
+    p = 2 * half + 1
+    pp = p * p
+    factor = np.ones(n)
+    redo = np.zeros(n, np.bool_)
+    wflat = w.reshape(pp)
+    searched = np.flatnonzero(~done)
+    if drift and searched.size:
+        r = rows[searched]
+        uv = np.empty((searched.size, 2))
+        for j in range(searched.size):
+            uv[j, 0], uv[j, 1] = found[searched[j], 0] - x0, found[searched[j], 1] - y0
+        pos, res_a = refine(img, uv, a_t0[r].reshape(r.size, pp), a_grad_w[r], a_hinv[r], a_std[r], wflat,
+                            4, 2.0, tol)
+        for j in range(searched.size):
+            k = searched[j]
+            au, av = pos[j, 0] + x0, pos[j, 1] + y0
+            if np.hypot(au - found[k, 0], av - found[k, 1]) <= drift_agree and res_a[j] <= max_residual:
+                found[k, 0], found[k, 1], res[k] = au, av, res_a[j]
+            else:
+                redo[k] = True
+                factor[k] = fallback
+    elif searched.size:
+        redo[searched] = True
+    again = np.flatnonzero(redo)
+    if again.size:  # unconfirmed by the anchor: judged frame to frame (appearance may change)
+        t0, _, hinv, grad_w, std = template_model(tmpl[again].astype(np.float64), w)
+        uv = np.empty((again.size, 2))
+        for j in range(again.size):
+            uv[j, 0], uv[j, 1] = found[again[j], 0] - x0, found[again[j], 1] - y0
+        pos, res_p = refine(img, uv, t0.reshape(again.size, pp), grad_w, hinv, std, wflat, 4, 2.0, tol)
+        for j in range(again.size):
+            k = again[j]
+            found[k, 0], found[k, 1], res[k] = pos[j, 0] + x0, pos[j, 1] + y0, res_p[j]
+    ok = np.empty(n, np.bool_)
+    at = np.empty((n, 2))
+    for k in range(n):
+        u, v = found[k, 0], found[k, 1]
+        ok[k] = (u - half >= 0) and (u + half <= width - 1) and (v - half >= 0) and (v + half <= height - 1)
+        at[k, 0], at[k, 1] = (u - x0, v - y0) if ok[k] else (0.0 - x0, 0.0 - y0)
+    contrast, ring = appearance(img, at, app_half, centre_i, near_i, ring_i)
+    conf = np.empty(n)
+    verdict = np.full(n, SETTLED, np.int64)
+    for k in range(n):
+        ratio = contrast[k] / seed_contrast[rows[k]]
+        q = res[k] / max_residual
+        conf[k] = factor[k] * (_clip01(1.0 - q * q) * _clip01((ratio - min_ratio) / (full_ratio - min_ratio)))
+        if occlusion:
+            if res[k] > max_residual or ring[k] > ring_lim[rows[k]]:
+                verdict[k] = SLID
+            if ratio < min_ratio:
+                verdict[k] = FADED
+        if not ok[k]:
+            verdict[k] = SLID
+    return found, res, conf, verdict
+
+
+@njit(cache=True)
+def quick(img, x0, y0, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, reach, max_shift,
+          max_residual, tol):
+    """The tracker's fast path (:func:`pipelines.tracking.ssd_follow.quick_match`) for N markers
+    predicted at ``guess (N, 2)`` frame px: where the window of ``reach`` px around the rounded guess
+    lies in the ``width x height`` frame, the anchor template of row ``rows (N,)`` of the model
+    (``a_t0 (K, P, P)``, ``a_grad_w (K, 2, P*P)``, ``a_hinv``, ``a_std``, unit weights ``w (P, P)``) is
+    aligned there (:func:`refine`, 4 iterations, at most ``max_shift`` px); settled when its residual
+    is at most ``max_residual``.  ``img``: the frame crop at ``x0, y0``.  Returns done (N,) bool,
+    uv (N, 2) frame px and residual (N,) (NaN / inf where not done)."""
+    n = guess.shape[0]
+    pp = a_t0.shape[1] * a_t0.shape[2]
+    done = np.zeros(n, np.bool_)
+    uv = np.full((n, 2), np.nan)
+    res = np.full(n, np.inf)
+    m = 0
+    take = np.empty(n, np.int64)
+    for k in range(n):
+        u, v = np.rint(guess[k, 0]), np.rint(guess[k, 1])
+        if (u - reach >= 0) and (u + reach <= width - 1) and (v - reach >= 0) and (v + reach <= height - 1):
+            take[m] = k
+            m += 1
+    if m == 0:
+        return done, uv, res
+    take = take[:m]
+    r = rows[take]
+    start = np.empty((m, 2))
+    for j in range(m):
+        start[j, 0], start[j, 1] = guess[take[j], 0] - x0, guess[take[j], 1] - y0
+    pos, rr = refine(img, start, a_t0[r].reshape(m, pp), a_grad_w[r], a_hinv[r], a_std[r], w.reshape(pp), 4,
+                     max_shift, tol)
+    for j in range(m):
+        if rr[j] <= max_residual:
+            k = take[j]
+            done[k] = True
+            uv[k, 0], uv[k, 1], res[k] = pos[j, 0] + x0, pos[j, 1] + y0, rr[j]
+    return done, uv, res

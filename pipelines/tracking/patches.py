@@ -41,10 +41,10 @@ class FrameView:
         self.x0, self.y0 = lo[0], lo[1]
 
     def inside(self, uv_px: np.ndarray, radius: float) -> np.ndarray:
-        """(N,) bool: the square window of ``radius`` px around each position lies in the frame."""
-        with np.errstate(invalid="ignore"):
-            return ((uv_px[:, 0] - radius >= 0) & (uv_px[:, 0] + radius <= self.width - 1)
-                    & (uv_px[:, 1] - radius >= 0) & (uv_px[:, 1] + radius <= self.height - 1))
+        """(N,) bool: the square window of ``radius`` px around each position lies in the frame (False
+        for a NaN position: comparisons with NaN are False, and quiet)."""
+        return ((uv_px[:, 0] - radius >= 0) & (uv_px[:, 0] + radius <= self.width - 1)
+                & (uv_px[:, 1] - radius >= 0) & (uv_px[:, 1] + radius <= self.height - 1))
 
     def sample(self, uv_px: np.ndarray, half: int) -> np.ndarray:
         """(N, P, P) float32 bilinear samples centred exactly on ``uv_px (N, 2)`` (sub-pixel; edge
@@ -61,20 +61,21 @@ class FrameView:
         return self.img[cy - half:cy + half + 1, cx - half:cx + half + 1]
 
 
-_DISCS: dict[tuple[int, float], tuple[np.ndarray, ...]] = {}
+_DISCS: dict[float, tuple[int, np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _appearance_masks(half: int, diameter_px: float) -> tuple[np.ndarray, ...]:
-    """Flat pixel indices of :func:`marker_appearance`'s centre disc, near ring and outer ring in a
-    (P, P) patch (cached per size)."""
-    key = (half, float(diameter_px))
+def appearance_masks(diameter_px: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`marker_appearance`'s patch for markers of ``diameter_px``: its half width and the flat
+    pixel indices of the centre disc, the near ring and the outer ring (cached per diameter)."""
+    key = float(diameter_px)
     if key not in _DISCS:
         r = diameter_px / 2
+        half = int(np.ceil(max(r + 3, 0.75 * diameter_px + 2.0)))
         r_out = 0.75 * diameter_px + 1.0
         d = np.arange(-half, half + 1)
         dist = np.hypot(d[None, :], d[:, None]).ravel()
-        _DISCS[key] = tuple(np.flatnonzero(m).astype(np.int64) for m in (
-            dist <= max(0.45 * r, 0.75), (dist >= r + 1.0) & (dist <= r + 3.0), np.abs(dist - r_out) <= 0.5))
+        _DISCS[key] = (half, *(np.flatnonzero(m).astype(np.int64) for m in (
+            dist <= max(0.45 * r, 0.75), (dist >= r + 1.0) & (dist <= r + 3.0), np.abs(dist - r_out) <= 0.5)))
     return _DISCS[key]
 
 
@@ -155,25 +156,41 @@ class TemplateModel:
 
     def take(self, index: np.ndarray) -> TemplateModel:
         """The models of templates ``index`` (an index array or a boolean mask)."""
-        return TemplateModel(*(getattr(self, f.name)[index] for f in fields(self)))
+        return TemplateModel(self.t0[index], self.grad[index], self.hinv[index], self.grad_w[index], self.std[index])
 
     def put(self, index: np.ndarray, other: TemplateModel) -> None:
         """Replace the models of templates ``index`` by ``other``'s (in place)."""
-        for f in fields(self):
-            getattr(self, f.name)[index] = getattr(other, f.name)
+        for name in _MODEL_FIELDS:
+            getattr(self, name)[index] = getattr(other, name)
+
+
+#: :class:`TemplateModel`'s fields, in order.
+_MODEL_FIELDS = tuple(f.name for f in fields(TemplateModel))
 
 
 def template_model(templates: np.ndarray, weights: np.ndarray) -> TemplateModel:
     """Precomputations for :func:`refine_translation` (inverse compositional Gauss-Newton) of
     ``templates (N, P, P)`` under ``weights (P, P)``; see :class:`TemplateModel` (float64; ``hinv``
     is zero for a template without gradient: it never moves)."""
-    return TemplateModel(*kn.template_model(np.ascontiguousarray(templates, np.float64), _unit(weights)))
+    return TemplateModel(*kn.template_model(np.ascontiguousarray(templates, np.float64), unit_weights(weights)))
 
 
-def _unit(weights: np.ndarray) -> np.ndarray:
-    """``weights (P, P)`` as float64 summing to 1."""
-    w = np.asarray(weights, np.float64)
-    return np.ascontiguousarray(w / w.sum())
+_UNIT_WEIGHTS: dict[tuple[tuple[int, ...], str, bytes], np.ndarray] = {}
+
+
+def unit_weights(weights: np.ndarray) -> np.ndarray:
+    """``weights (P, P)`` as float64 summing to 1 (remembered per weight table: a tracking run passes
+    the same one every step; do not modify the result)."""
+    w = np.asarray(weights)
+    key = (w.shape, w.dtype.str, w.tobytes())
+    out = _UNIT_WEIGHTS.get(key)
+    if out is None:
+        w64 = w.astype(np.float64)
+        out = np.ascontiguousarray(w64 / w64.sum())
+        if len(_UNIT_WEIGHTS) >= 64:
+            _UNIT_WEIGHTS.clear()
+        _UNIT_WEIGHTS[key] = out
+    return out
 
 
 def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -182,7 +199,7 @@ def normalized_residual(patches: np.ndarray, zero_mean_templates: np.ndarray, we
     n, p, _ = patches.shape
     flat = np.ascontiguousarray(np.reshape(patches, (n, p * p)), np.float64)
     t0 = np.ascontiguousarray(np.reshape(zero_mean_templates, (n, p * p)), np.float64)
-    return kn.ncc_residuals(flat, t0, _unit(weights).ravel())  # the refinement's residual, compiled
+    return kn.ncc_residuals(flat, t0, unit_weights(weights).ravel())  # the refinement's residual, compiled
 
 
 def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel, weights: np.ndarray,
@@ -198,7 +215,7 @@ def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel,
     pos, res = kn.refine(view.img, view.local(uv_px), np.ascontiguousarray(model.t0, f64).reshape(n, p * p),
                          np.ascontiguousarray(model.grad_w, f64).reshape(n, 2, p * p),
                          np.ascontiguousarray(model.hinv, f64), np.ascontiguousarray(model.std, f64),
-                         _unit(weights).reshape(p * p), int(iterations), float(max_shift_px), REFINE_TOL_PX)
+                         unit_weights(weights).reshape(p * p), int(iterations), float(max_shift_px), REFINE_TOL_PX)
     return pos + np.array([view.x0, view.y0], f64), res
 
 
@@ -212,9 +229,7 @@ def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) ->
       (~0), on the lip line ~0.2, on the edge of the open mouth or a shadow ~0.5.
 
     NaN for a NaN position.  Compiled: :func:`kernels.appearance`."""
-    r = diameter_px / 2
-    half = int(np.ceil(max(r + 3, 0.75 * diameter_px + 2.0)))
-    centre_i, near_i, ring_i = _appearance_masks(half, diameter_px)
+    half, centre_i, near_i, ring_i = appearance_masks(diameter_px)
     return kn.appearance(view.img, view.local(uv_px), half, centre_i, near_i, ring_i)
 
 

@@ -11,18 +11,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipelines.tracking import kernels as kn
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import TrackStatus
 from pipelines.tracking.ssd_params import (
     DRIFT_AGREE_PX,
     FALLBACK_CONFIDENCE,
+    FULL_CONTRAST_RATIO,
     MAX_RESIDUAL,
     MIN_CONTRAST_RATIO,
     QUICK_MAX_RESIDUAL,
     QUICK_MAX_SHIFT_PX,
     TRACK_PRIOR_FRACTION,
-    match_confidence,
 )
+
+#: :func:`pipelines.tracking.kernels.settle`'s verdicts (SETTLED, SLID, FADED) as statuses.
+_VERDICT_STATUS = np.array([TrackStatus.TRACKED, TrackStatus.LOST, TrackStatus.OCCLUDED], np.uint8)
 
 
 @dataclass
@@ -39,16 +43,11 @@ def quick_match(run, view: pt.FrameView, guess_px: np.ndarray, act: np.ndarray) 
     """The fast path for markers ``act (A,)`` predicted at ``guess_px (A, 2)``: align each one's anchor
     template there (Gauss-Newton, at most ``QUICK_MAX_SHIFT_PX``); settled when the residual is at most
     ``QUICK_MAX_RESIDUAL``.  A marker whose search block would leave the frame is not settled."""
-    n = len(act)
-    done = np.zeros(n, bool)
-    uv = np.full((n, 2), np.nan)
-    res = np.full(n, np.inf)
-    i = np.flatnonzero(view.inside(np.rint(guess_px), run.half + run.search_half))
-    if len(i):
-        found, r = pt.refine_translation(view, guess_px[i], run.anchor.take(act[i]), run.fit_weights,
-                                         max_shift_px=QUICK_MAX_SHIFT_PX)
-        ok = r <= QUICK_MAX_RESIDUAL
-        done[i[ok]], uv[i[ok]], res[i[ok]] = True, found[ok], r[ok]
+    a = run.anchor
+    done, uv, res = kn.quick(view.img, view.x0, view.y0, view.width, view.height,
+                             np.ascontiguousarray(guess_px, np.float64), np.asarray(act, np.int64), a.t0, a.grad_w,
+                             a.hinv, a.std, pt.unit_weights(run.fit_weights), run.half + run.search_half,
+                             QUICK_MAX_SHIFT_PX, QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
     return QuickMatch(done, uv, res)
 
 
@@ -71,9 +70,8 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
         return uv, status, conf, cost
     tmpl = run.prev_templates[act[i]]
     found = np.empty((len(i), 2))
-    res, factor = np.zeros(len(i)), np.ones(len(i))
+    res = np.zeros(len(i))
     done = np.zeros(len(i), bool)  # settled by the fast path
-    anchor = run.anchor.take(act[i])
     if o["subpixel"] and o["predict"] and o["drift_control"]:
         # fast path: the anchor template aligns right at the prediction (no search, no drift)
         if quick is not None:
@@ -99,27 +97,16 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
         status[i[~view.inside(found, run.half)]] = TrackStatus.LOST
         uv[status == TrackStatus.LOST] = np.nan
         return uv, status, conf, cost
-    redo = ~done  # refine against the previous-frame template unless the anchor confirms
-    if o["drift_control"] and len(s_):
-        anchored, res_a = pt.refine_translation(view, found[s_], anchor.take(s_), run.fit_weights)
-        agree = (np.hypot(*(anchored - found[s_]).T) <= DRIFT_AGREE_PX) & (res_a <= MAX_RESIDUAL)
-        found[s_[agree]], res[s_[agree]] = anchored[agree], res_a[agree]
-        redo[s_[agree]] = False
-        factor[s_[~agree]] = FALLBACK_CONFIDENCE
-    if redo.any():
-        r = np.flatnonzero(redo)
-        prev_model = pt.template_model(tmpl[r], run.fit_weights)
-        found[r], res_p = pt.refine_translation(view, found[r], prev_model, run.fit_weights)
-        res[r] = res_p  # unconfirmed by the anchor: judged frame to frame (appearance may change)
-    ok = view.inside(found, run.half)
-    contrast, ring = pt.marker_appearance(view, np.where(ok[:, None], found, 0.0), run.diameter)
-    ratio = contrast / run.seed_contrast[act[i]]
-    c = factor * match_confidence(res, ratio)
-    st = np.full(len(i), TrackStatus.TRACKED, np.uint8)
-    if o["occlusion"]:
-        st[(res > MAX_RESIDUAL) | (ring > run.ring_limit[act[i]])] = TrackStatus.LOST
-        st[ratio < MIN_CONTRAST_RATIO] = TrackStatus.OCCLUDED
-    st[~ok] = TrackStatus.LOST
+    # sub-pixel refinement (against the anchor, else the previous-frame template), confidence, verdict
+    rows, model = act[i], run.anchor
+    app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
+    found, res, c, verdict = kn.settle(
+        view.img, view.x0, view.y0, view.width, view.height, found, res, done, rows, model.t0, model.grad_w,
+        model.hinv, model.std, np.ascontiguousarray(tmpl), pt.unit_weights(run.fit_weights), run.half, app_half,
+        centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit, o["drift_control"], o["occlusion"],
+        DRIFT_AGREE_PX, MAX_RESIDUAL, FALLBACK_CONFIDENCE, MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO,
+        pt.REFINE_TOL_PX)
+    st = _VERDICT_STATUS[verdict]
     good = st == TrackStatus.TRACKED
     uv[i[good]], conf[i[good]], cost[i[good]] = found[good], c[good], res[good]
     status[i] = st

@@ -240,8 +240,8 @@ def test_appearance_matches_numpy_on_real_and_random_positions(real):
     view = pt.FrameView(g0.astype(np.uint8), uv0, 30)
     uv = np.vstack([uv0, uv0 + 3.7])
     diameter = 6.0
-    half = int(np.ceil(max(diameter / 2 + 3, 0.75 * diameter + 2.0)))
-    centre_i, near_i, ring_i = pt._appearance_masks(half, diameter)
+    half, centre_i, near_i, ring_i = pt.appearance_masks(diameter)
+    assert half == int(np.ceil(max(diameter / 2 + 3, 0.75 * diameter + 2.0)))
     patch = ref_bilinear(view.img, view.local(uv), half).reshape(len(uv), -1)
     centre = patch[:, centre_i].mean(axis=1)
     darkness = np.median(patch[:, near_i], axis=1) - centre
