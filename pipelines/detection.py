@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
-from pipelines.detection_kernels import measure_blobs
+from pipelines.detection_kernels import measure_blobs, one_per_blob
 
 #: Default marker size range, px (equivalent diameter at SHAPE_LEVEL darkness).
 DEFAULT_MIN_DIAMETER_PX = 2.5
@@ -215,8 +215,9 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     if len(ys) == 0:
         return Detections.empty()
     padded = cv2.copyMakeBorder(dark, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0)
-    win = np.lib.stride_tricks.sliding_window_view(padded, (2 * half + 1, 2 * half + 1))
-    patch = win[ys, xs].astype(np.float64)  # (N, P, P) centred on each peak
+    span = np.arange(2 * half + 1)
+    patch = padded[ys[:, None, None] + span[None, :, None], xs[:, None, None] + span[None, None, :]].astype(
+        np.float64)  # (N, P, P) centred on each peak
     m = _measure(patch, half, max_diameter_px)
     h, w = gray.shape
     edge = np.minimum.reduce([xs + px0, ys + py0, w - 1 - xs - px0, h - 1 - ys - py0])
@@ -271,11 +272,8 @@ def _near(ys: np.ndarray, xs: np.ndarray, points: np.ndarray, radius: float) -> 
 def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:
     """Indices of the detections to keep, best first: a later one whose centre lies within
     ``SAME_BLOB_FRACTION`` of a diameter of a kept one is the same blob (two maxima on one marker)."""
-    close = np.linalg.norm(uv[:, None] - uv[None], axis=-1) < SAME_BLOB_FRACTION * diameter[:, None]  # (i, j)
-    kept = np.zeros(len(uv), bool)
-    for i in range(len(uv)):
-        kept[i] = not (close[i] & kept).any()
-    return np.flatnonzero(kept)
+    return np.flatnonzero(one_per_blob(np.ascontiguousarray(uv, np.float64),
+                                       SAME_BLOB_FRACTION * np.ascontiguousarray(diameter, np.float64)))
 
 
 def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, np.ndarray]:

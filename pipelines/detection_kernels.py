@@ -49,6 +49,10 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
     frontier = np.empty((p * p, 2), np.int64)
     nxt = np.empty((p * p, 2), np.int64)
     ring_vals = np.empty(p * p)
+    dist = np.empty((p, p))  # px from the patch centre, the same for every patch
+    for r in range(p):
+        for c in range(p):
+            dist[r, c] = np.hypot(r - half, c - half)
     for i in range(n):
         x = patch[i]
         peak = -np.inf
@@ -73,7 +77,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
                         r, c = r0 + dr, c0 + dc
                         if r < 0 or r >= p or c < 0 or c >= p or seen[r, c]:
                             continue
-                        if x[r, c] >= thr and np.hypot(r - half, c - half) <= reach_px:
+                        if x[r, c] >= thr and dist[r, c] <= reach_px:
                             seen[r, c] = True
                             blob[r, c] = True
                             nxt[nn, 0], nxt[nn, 1] = r, c
@@ -108,7 +112,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         n_dark = 0
         for r in range(p):
             for c in range(p):
-                if abs(np.hypot(r - half, c - half) - r_out) <= 0.5:
+                if abs(dist[r, c] - r_out) <= 0.5:
                     ring_vals[n_ring] = x[r, c]
                     n_ring += 1
                     if x[r, c] >= ring_level * peak:
@@ -122,7 +126,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         sw = su = sv = 0.0
         for r in range(p):
             for c in range(p):
-                if np.hypot(r - half, c - half) > near_r:
+                if dist[r, c] > near_r:
                     continue
                 grown = False  # in the blob's 3 x 3 dilation
                 for dr in range(-1, 2):
@@ -140,3 +144,22 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = peak, diameter, ratio, ring
         out[i, 4], out[i, 5] = su / sw, sv / sw
     return out
+
+
+
+@njit(cache=True)
+def one_per_blob(uv, reach):
+    """Which of the detections ``uv (N, 2)`` (best first) to keep: one within ``reach[i]`` px of an
+    earlier kept one (the distance as ``np.linalg.norm`` gives it, ``<``) is the same blob.  (N,) bool."""
+    n = uv.shape[0]
+    kept = np.zeros(n, np.bool_)
+    for i in range(n):
+        keep = True
+        for j in range(i):
+            if kept[j]:
+                du, dv = uv[i, 0] - uv[j, 0], uv[i, 1] - uv[j, 1]
+                if np.sqrt(du * du + dv * dv) < reach[i]:
+                    keep = False
+                    break
+        kept[i] = keep
+    return kept
