@@ -22,6 +22,11 @@ and decoding alone is still decoding at full resolution (the shrinking is the tr
 Every timed run starts with :func:`pipelines.video.clear_probe_cache`: a tracking run probes its
 video (frame count, size), and a probe remembered from the previous repeat would make the figure
 better than tracking a video the first time.
+
+On a capture folder the last line is the production tracker's own cost per frame, which the load of
+a shared machine disturbs much less than the throughput: every frame decoded once up front, then the
+tracking steps alone (with the guides) timed in this thread's CPU time, best of ``STEP_REPEATS``
+passes, beside decoding's wall time per frame (what the throughput ratio compares it with).
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ TRACKERS = {
 
 #: Timings are the best of this many runs (the machine is shared: the best run is the least disturbed).
 REPEATS = 3
+#: Passes of the step-cost measurement (each tracks every video's pre-decoded frames once).
+STEP_REPEATS = 7
 
 
 def decode_fps(path: Path, repeats: int = REPEATS) -> float:
@@ -120,6 +127,30 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[st
         print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {ratio:9.2f} {load_average():>5s}")
 
 
+def step_cost(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[str]) -> None:
+    """Print the production tracker's CPU per step on pre-decoded frames (with the lip guide groups)
+    and decoding's wall time per frame."""
+    from pipelines.tracking.ssd_run import Run
+
+    groups = lip_guide_groups(marker_names)
+    tracker = SSDTracker()
+    data = [(list(iter_frames(p)), np.where(vis[0, :, None], truth[0], np.nan)) for p, truth, vis in videos]
+    steps = sum(len(frames) - 1 for frames, _ in data)
+    best = np.inf
+    for _ in range(STEP_REPEATS + 1):  # the first pass warms the caches
+        t0 = time.thread_time()
+        for frames, uv0 in data:
+            run = Run(tracker, uv0, groups)
+            run.seed(frames[0])
+            for gray in frames[1:]:
+                run.step(gray)
+        best = min(best, time.thread_time() - t0)
+    frames = sum(len(f) for f, _ in data)
+    dec_ms = 1e3 * sum(len(f) / d for (f, _), d in zip(data, [decode_fps(p) for p, _, _ in videos])) / frames
+    print(f"production + guides, pre-decoded frames: {1e3 * best / steps:.2f} ms CPU a step (best of "
+          f"{STEP_REPEATS}); decoding {dec_ms:.2f} ms a frame (wall); load {load_average()}")
+
+
 def blob_videos(folder: Path) -> list[tuple[Path, np.ndarray, np.ndarray]]:
     from tests.pipelines.blobvideo import close_pass_scene, occlusion_scene, wandering_scene, write_blob_video
 
@@ -160,7 +191,10 @@ def main() -> None:
         work_height = int(args[i + 1])
         del args[i:i + 2]
     if args:
-        run(*capture_videos(Path(args[0])), work_height_px=work_height)
+        videos, names = capture_videos(Path(args[0]))
+        run(videos, names, work_height_px=work_height)
+        if work_height is None:
+            step_cost(videos, names)
         return
     with tempfile.TemporaryDirectory() as tmp:
         videos = blob_videos(Path(tmp))
