@@ -319,3 +319,30 @@ def test_guided_motion_matches_numpy():
     np.testing.assert_allclose(got, want, atol=1e-12)
     rows = np.array([3, 7])
     np.testing.assert_allclose(guided_motion(disp, order[rows], allowed[rows])[0], want[rows], atol=1e-12)
+
+
+# --- the compiled close-pair tests ------------------------------------------------------------------
+def test_any_within_answers_as_the_distance_table_does_including_near_ties():
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        uv = rng.uniform(0, 60, (rng.integers(2, 30), 2))
+        sep = float(rng.uniform(0.5, 6.0))
+        if trial % 3 == 0:  # one pair exactly at the separation: '<' must say no
+            uv[1] = uv[0] + [sep, 0.0]
+        d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        assert kn.any_within(uv, sep) == bool((d < sep).any())
+
+
+def test_one_per_blob_keeps_what_the_former_loop_kept():
+    from pipelines.detection_kernels import one_per_blob
+
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        uv = rng.uniform(0, 40, (rng.integers(1, 25), 2))
+        reach = rng.uniform(1.0, 8.0, len(uv))
+        close = np.linalg.norm(uv[:, None] - uv[None], axis=-1) < reach[:, None]
+        kept = np.zeros(len(uv), bool)
+        for i in range(len(uv)):  # the former detection._one_per_blob
+            kept[i] = not (close[i] & kept).any()
+        assert (one_per_blob(uv, reach) == kept).all()
