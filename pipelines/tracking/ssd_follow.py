@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipelines.tracking import kernels as kn
 from pipelines.tracking import patches as pt
+from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import TrackStatus
 from pipelines.tracking.ssd_params import (
     DRIFT_AGREE_PX,
@@ -25,8 +25,9 @@ from pipelines.tracking.ssd_params import (
     TRACK_PRIOR_FRACTION,
 )
 
-#: :func:`pipelines.tracking.kernels.settle`'s verdicts (SETTLED, SLID, FADED) as statuses.
-_VERDICT_STATUS = np.array([TrackStatus.TRACKED, TrackStatus.LOST, TrackStatus.OCCLUDED], np.uint8)
+#: :func:`pipelines.tracking.step_kernels.settle`'s verdicts (SETTLED, SLID, FADED) as statuses.
+_VERDICT_STATUS = np.zeros(3, np.uint8)
+_VERDICT_STATUS[[sk.SETTLED, sk.SLID, sk.FADED]] = TrackStatus.TRACKED, TrackStatus.LOST, TrackStatus.OCCLUDED
 
 
 @dataclass
@@ -44,7 +45,7 @@ def quick_match(run, view: pt.FrameView, guess_px: np.ndarray, act: np.ndarray) 
     template there (Gauss-Newton, at most ``QUICK_MAX_SHIFT_PX``); settled when the residual is at most
     ``QUICK_MAX_RESIDUAL``.  A marker whose search block would leave the frame is not settled."""
     a = run.anchor
-    done, uv, res = kn.quick(view.img, view.x0, view.y0, view.width, view.height,
+    done, uv, res = sk.quick(view.img, view.x0, view.y0, view.width, view.height,
                              np.ascontiguousarray(guess_px, np.float64), np.asarray(act, np.int64), a.t0, a.grad_w,
                              a.hinv, a.std, pt.unit_weights(run.fit_weights), run.half + run.search_half,
                              QUICK_MAX_SHIFT_PX, QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
@@ -100,7 +101,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     # sub-pixel refinement (against the anchor, else the previous-frame template), confidence, verdict
     rows, model = act[i], run.anchor
     app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
-    found, res, c, verdict = kn.settle(
+    found, res, c, verdict = sk.settle(
         view.img, view.x0, view.y0, view.width, view.height, found, res, done, rows, model.t0, model.grad_w,
         model.hinv, model.std, np.ascontiguousarray(tmpl), pt.unit_weights(run.fit_weights), run.half, app_half,
         centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit, o["drift_control"], o["occlusion"],

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipelines.tracking.step_kernels import confidence
+
 #: A match is rejected (LOST) above this normalized residual to the anchor (NCC below 0.82).
 MAX_RESIDUAL = 0.6
 #: A match whose darkness is below this fraction of the seed's is OCCLUDED.
@@ -95,13 +97,13 @@ GUIDE_DIRECTION_MIN_PX = 0.5
 MAX_GUIDE_STILL = 0.5
 
 
-def match_confidence(residual: np.ndarray, contrast_ratio: np.ndarray) -> np.ndarray:
+def match_confidence(residual: float, contrast_ratio: float) -> float:
     """Confidence in [0, 1] of a match from its normalized residual and its darkness relative to the
     seed's: ``(1 - (residual / MAX_RESIDUAL)^2)`` times a ramp from 0 at ``MIN_CONTRAST_RATIO`` to 1 at
-    ``FULL_CONTRAST_RATIO``."""
-    r_term = np.clip(1.0 - (np.asarray(residual) / MAX_RESIDUAL) ** 2, 0.0, 1.0)
-    c_term = (np.asarray(contrast_ratio) - MIN_CONTRAST_RATIO) / (FULL_CONTRAST_RATIO - MIN_CONTRAST_RATIO)
-    return r_term * np.clip(c_term, 0.0, 1.0)
+    ``FULL_CONTRAST_RATIO`` (NaN in, NaN out).  The formula is
+    :func:`pipelines.tracking.step_kernels.confidence`, which the compiled follow uses too."""
+    return float(confidence(float(residual), float(contrast_ratio), MAX_RESIDUAL, MIN_CONTRAST_RATIO,
+                            FULL_CONTRAST_RATIO))
 
 
 def ring_limit(ring: np.ndarray) -> np.ndarray:

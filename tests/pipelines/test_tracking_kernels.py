@@ -346,3 +346,16 @@ def test_one_per_blob_keeps_what_the_former_loop_kept():
         for i in range(len(uv)):  # the former detection._one_per_blob
             kept[i] = not (close[i] & kept).any()
         assert (one_per_blob(uv, reach) == kept).all()
+
+
+def test_the_compiled_confidence_is_the_documented_formula():
+    from pipelines.tracking.ssd_params import FULL_CONTRAST_RATIO, MAX_RESIDUAL, MIN_CONTRAST_RATIO, match_confidence
+
+    rng = np.random.default_rng(7)
+    res, ratio = rng.uniform(0, 1, 300), rng.uniform(0, 1.3, 300)
+    res[:3], ratio[3:5] = [0.0, MAX_RESIDUAL, np.nan], [MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO]
+    formula = (np.clip(1.0 - (res / MAX_RESIDUAL) ** 2, 0.0, 1.0)
+               * np.clip((ratio - MIN_CONTRAST_RATIO) / (FULL_CONTRAST_RATIO - MIN_CONTRAST_RATIO), 0.0, 1.0))
+    got = np.array([match_confidence(r, c) for r, c in zip(res, ratio)])
+    np.testing.assert_array_equal(got, formula)  # bit for bit, NaN where the residual is NaN
+    assert np.isnan(got[2]) and got[1] == 0.0 and got[3] == 0.0
