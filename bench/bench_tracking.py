@@ -25,8 +25,9 @@ better than tracking a video the first time.
 
 On a capture folder the last line is the production tracker's own cost per frame, which the load of
 a shared machine disturbs much less than the throughput: every frame decoded once up front, then the
-tracking steps alone (with the guides) timed in this thread's CPU time, best of ``STEP_REPEATS``
-passes, beside decoding's wall time per frame (what the throughput ratio compares it with).
+tracking steps alone (with the guides, OpenCV single-threaded as the tracker runs them) timed in this
+thread's CPU time, best of ``STEP_REPEATS`` passes, beside decoding's wall time per frame (what the
+throughput ratio compares it with).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pipelines import cv_threads  # noqa: E402
 from pipelines.tracking import LKTracker, SSDTracker  # noqa: E402
 from pipelines.tracking.guides import lip_guide_groups  # noqa: E402
 from pipelines.video import clear_probe_cache, iter_frames  # noqa: E402
@@ -139,11 +141,12 @@ def step_cost(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: l
     best = np.inf
     for _ in range(STEP_REPEATS + 1):  # the first pass warms the caches
         t0 = time.thread_time()
-        for frames, uv0 in data:
-            run = Run(tracker, uv0, groups)
-            run.seed(frames[0])
-            for gray in frames[1:]:
-                run.step(gray)
+        with cv_threads.single_threaded():  # as SSDTracker.track runs the steps
+            for frames, uv0 in data:
+                run = Run(tracker, uv0, groups)
+                run.seed(frames[0])
+                for gray in frames[1:]:
+                    run.step(gray)
         best = min(best, time.thread_time() - t0)
     frames = sum(len(f) for f, _ in data)
     dec_ms = 1e3 * sum(len(f) / d for (f, _), d in zip(data, [decode_fps(p) for p, _, _ in videos])) / frames

@@ -47,6 +47,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
+from pipelines import cv_threads
 from pipelines.tracking.base import Track2D, check_request, in_video_pixels, stream_frames
 from pipelines.tracking.guides import check_guide_groups
 from pipelines.tracking.ssd_params import match_confidence
@@ -136,16 +137,17 @@ class SSDTracker:
         run = Run(self, scale.to_work(uv0), groups, expect, diameter)
         stage = f"tracking {Path(video_path).name}"
         done = 0
-        for index, gray in stream_frames(video_path, frames, scale):
-            row = index - frames.first_frame
-            if done == 0:
-                run.seed(gray)
-            else:
-                run.step(gray)
-            out.uv_px[row], out.confidence[row], out.status[row] = run.uv, run.conf, run.status
-            done += 1
-            if done % PROGRESS_EVERY == 0 or done == len(frames):
-                progress(stage, done, len(frames))
+        with cv_threads.single_threaded():  # many calls on small crops: the pool only spins (cv_threads)
+            for index, gray in stream_frames(video_path, frames, scale):
+                row = index - frames.first_frame
+                if done == 0:
+                    run.seed(gray)
+                else:
+                    run.step(gray)
+                out.uv_px[row], out.confidence[row], out.status[row] = run.uv, run.conf, run.status
+                done += 1
+                if done % PROGRESS_EVERY == 0 or done == len(frames):
+                    progress(stage, done, len(frames))
         out.settings["marker_diameter_px"] = float(run.diameter)
         check_complete(out, frames, video_path, done)
         return in_video_pixels(out, scale)
