@@ -10,7 +10,8 @@ run of it (a forward run and its backward fills), and a probe costs an open and 
 decode (~6 ms at 640x480).  A file changed since is probed again.  Only the :class:`VideoInfo`
 records are kept, never an open capture: an OpenCV capture inherited across ``fork`` hung the
 build's workers (tests/pipelines/test_video.py).  :func:`clear_probe_cache` forgets them (the
-tracking benchmark clears it before every timed run).
+tracking benchmark clears it before every timed run).  :func:`stream_video` probes and streams with
+one open: a forward tracking run of a video not probed yet opens it once, not twice (~6 ms saved).
 """
 
 from __future__ import annotations
@@ -73,44 +74,72 @@ def probe_video(path: str | Path) -> VideoInfo:
     key = _version(path)
     info = _probes.get(key)
     if info is None:
-        info = _probe(path)
-        if len(_probes) >= PROBE_CACHE_SIZE:
-            _probes.clear()
-        _probes[key] = info
+        cap = _open(path)
+        try:
+            info, _ = _probe_open(path, cap)
+        finally:
+            cap.release()
+        _remember(key, info)
     return info if info.path == path else replace(info, path=path)
 
 
-def _probe(path: Path) -> VideoInfo:
-    """:func:`probe_video` without the memory: opens the file."""
+def _remember(key: tuple[str, int, int], info: VideoInfo) -> None:
+    if len(_probes) >= PROBE_CACHE_SIZE:
+        _probes.clear()
+    _probes[key] = info
+
+
+def _probe_open(path: Path, cap: cv2.VideoCapture) -> tuple[VideoInfo, np.ndarray]:
+    """What the open capture ``cap`` of ``path`` holds, checked by decoding its first frame (read from
+    ``cap``, returned: BGR)."""
+    fps = float(cap.get(cv2.CAP_PROP_FPS))
+    w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+    h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, first = cap.read()
+    if not ok or frames <= 0 or w <= 0 or h <= 0:
+        raise InputError(f"video {path} has no readable frames (empty or damaged): record it again")
+    if not np.isfinite(fps) or fps <= 0:
+        raise InputError(f"video {path} has no valid frame rate: re-export it with a fixed frame rate")
+    return VideoInfo(path, frames, fps, (w, h)), first
+
+
+def stream_video(path: str | Path, gray: bool = True) -> tuple[VideoInfo, Iterator[np.ndarray]]:
+    """:func:`probe_video` and :func:`iter_frames` from frame 0 with one open: the probe is checked and
+    remembered now (InputError as :func:`probe_video`), the frames follow as the iterator is read (its
+    capture is released when it ends or is closed)."""
+    path = Path(path)
+    key = _version(path)
     cap = _open(path)
     try:
-        fps = float(cap.get(cv2.CAP_PROP_FPS))
-        w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
-        h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        ok, _ = cap.read()
-        if not ok or frames <= 0 or w <= 0 or h <= 0:
-            raise InputError(f"video {path} has no readable frames (empty or damaged): record it again")
-        if not np.isfinite(fps) or fps <= 0:
-            raise InputError(f"video {path} has no valid frame rate: re-export it with a fixed frame rate")
-        return VideoInfo(path, frames, fps, (w, h))
-    finally:
+        info, first = _probe_open(path, cap)
+    except BaseException:
         cap.release()
+        raise
+    _remember(key, info)
+    return info, _read(cap, gray, first)
 
 
 def iter_frames(path: str | Path, gray: bool = True, start: int = 0) -> Iterator[np.ndarray]:
     """Yield the frames of a video in order from ``start``: (H, W) uint8 when
     ``gray`` else (H, W, 3) BGR uint8.  Streams: one frame in memory at a time."""
-    path = Path(path)
-    cap = _open(path)
+    cap = _open(Path(path))
+    if start:
+        cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+    yield from _read(cap, gray)
+
+
+def _read(cap: cv2.VideoCapture, gray: bool, first: np.ndarray | None = None) -> Iterator[np.ndarray]:
+    """The frames of the open ``cap`` (after ``first``, already read, when given); releases it."""
     try:
-        if start:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+        frame = first
         while True:
-            ok, frame = cap.read()
-            if not ok:
-                return
+            if frame is None:
+                ok, frame = cap.read()
+                if not ok:
+                    return
             yield cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if gray else frame
+            frame = None
     finally:
         cap.release()
 

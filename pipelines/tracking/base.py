@@ -19,7 +19,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import Progress, silent
-from pipelines.video import iter_frames, probe_video
+from pipelines.video import iter_frames, probe_video, stream_video
 from pipelines.working_scale import WorkingScale
 
 #: Frames decoded per seek when tracking backward (memory: this many frames at once, not the video).
@@ -166,16 +166,31 @@ def in_video_pixels(track: Track2D, scale: WorkingScale) -> Track2D:
     return track
 
 
-def stream_frames(video_path: str | Path, frames: FrameRange,
-                  scale: WorkingScale | None = None) -> Iterator[tuple[int, np.ndarray]]:
+def open_forward(video_path: str | Path, start_frame: int, direction: int) -> Iterator[np.ndarray] | None:
+    """For a run forward from frame 0, the video's gray frames from the one open that also probes it
+    (:func:`pipelines.video.stream_video`: :func:`check_request` then finds the probe remembered), for
+    :func:`stream_frames`; None for any other run.  Call it before :func:`check_request`."""
+    if start_frame == 0 and direction == 1:
+        return stream_video(video_path)[1]
+    return None
+
+
+def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScale | None = None,
+                  source: Iterator[np.ndarray] | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
-    (None: as recorded).  Forward streams one frame at a time; backward decodes chunks of
-    :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    (None: as recorded).  Forward streams one frame at a time, from ``source`` when given (the
+    video's frames from ``frames.start``: :func:`open_forward`; closed at the end); backward decodes
+    chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
-        for i, gray in enumerate(islice(iter_frames(video_path, start=idx[0]), len(idx))):
-            yield idx[0] + i, shrink(gray)
+        reader = iter_frames(video_path, start=idx[0]) if source is None else source
+        frames_in = _shrunk(reader, len(idx), shrink)
+        try:
+            for i, gray in enumerate(frames_in):
+                yield idx[0] + i, gray
+        finally:
+            frames_in.close()  # a run that stops early lets the capture go now
         return
     hi = idx[0]
     lo_end = idx[-1]
@@ -187,3 +202,13 @@ def stream_frames(video_path: str | Path, frames: FrameRange,
         for i in range(len(chunk) - 1, -1, -1):
             yield lo + i, chunk[i]
         hi = lo - 1
+
+
+def _shrunk(reader: Iterator[np.ndarray], count: int, shrink) -> Iterator[np.ndarray]:
+    """The first ``count`` frames of ``reader``, shrunk; ``reader`` is closed (its capture released)
+    when this ends or is closed."""
+    try:
+        for gray in islice(reader, count):
+            yield shrink(gray)
+    finally:
+        reader.close()

@@ -18,7 +18,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
-from pipelines.tracking.base import Track2D, TrackStatus, check_request, in_video_pixels, stream_frames
+from pipelines.tracking.base import Track2D, TrackStatus, check_request, in_video_pixels, open_forward, stream_frames
 from pipelines.working_scale import WorkingScale
 
 #: Default LK window, px (square) and pyramid levels above the full resolution.
@@ -63,6 +63,7 @@ class LKTracker:
               work_height_px: int | None = None) -> Track2D:
         """Same contract as :meth:`pipelines.tracking.ssd.SSDTracker.track` (``guide_groups`` and
         ``expected_uv_px`` are accepted and unused: LK does not predict unseen markers)."""
+        source = open_forward(video_path, start_frame, direction)  # probed and streamed with one open
         uv, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         scale = WorkingScale.of_video(video_path, work_height_px)
         uv = scale.to_work(uv)
@@ -72,7 +73,7 @@ class LKTracker:
         conf = seeded.astype(np.float64)
         prev = None
         stage = f"tracking {Path(video_path).name}"
-        for done, (index, gray) in enumerate(stream_frames(video_path, frames, scale), start=1):
+        for done, (index, gray) in enumerate(stream_frames(video_path, frames, scale, source), start=1):
             if prev is not None:
                 alive = np.flatnonzero(np.isfinite(uv).all(axis=1))
                 new_uv = np.full_like(uv, np.nan)

@@ -48,7 +48,7 @@ import numpy as np
 from db.errors import InputError
 from db.progress import PROGRESS_EVERY, Progress, silent
 from pipelines import cv_threads
-from pipelines.tracking.base import Track2D, check_request, in_video_pixels, stream_frames
+from pipelines.tracking.base import Track2D, check_request, in_video_pixels, open_forward, stream_frames
 from pipelines.tracking.guides import check_guide_groups
 from pipelines.tracking.ssd_params import match_confidence
 from pipelines.tracking.ssd_run import Run, check_complete
@@ -125,6 +125,7 @@ class SSDTracker:
         (:mod:`pipelines.working_scale`: the mask, search block and thresholds are tuned for 5-8 px
         markers; positions in and out, and ``marker_diameter_px``, stay in the video's own pixels).
         Returns a :class:`Track2D`."""
+        source = open_forward(video_path, start_frame, direction)  # probed and streamed with one open
         uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         groups = check_guide_groups(guide_groups, len(uv0))
         expect = check_expected(expected_uv_px, uv0)
@@ -138,7 +139,7 @@ class SSDTracker:
         stage = f"tracking {Path(video_path).name}"
         done = 0
         with cv_threads.single_threaded():  # many calls on small crops: the pool only spins (cv_threads)
-            for index, gray in stream_frames(video_path, frames, scale):
+            for index, gray in stream_frames(video_path, frames, scale, source):
                 row = index - frames.first_frame
                 if done == 0:
                     run.seed(gray)

@@ -1,14 +1,16 @@
-"""The probe memory of pipelines/video.py: one open per file version, a changed file probed again."""
+"""The probe memory of pipelines/video.py: one open per file version, a changed file probed again;
+probing and streaming with one open (stream_video, a forward tracking run)."""
 
 from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 import pipelines.video as video
 from db.errors import InputError
-from pipelines.video import clear_probe_cache, probe_video
+from pipelines.video import clear_probe_cache, iter_frames, probe_video, stream_video
 from tests.pipelines.blobvideo import wandering_scene, write_blob_video
 
 
@@ -19,15 +21,15 @@ def clip(path, frames: int):
 
 @pytest.fixture
 def opens(monkeypatch):
-    """Counts the files :func:`probe_video` really opens."""
+    """Counts the files pipelines/video.py really opens."""
     count = {"n": 0}
-    real = video._probe
+    real = video._open
 
     def counting(path):
         count["n"] += 1
         return real(path)
 
-    monkeypatch.setattr(video, "_probe", counting)
+    monkeypatch.setattr(video, "_open", counting)
     clear_probe_cache()
     yield count
     clear_probe_cache()
@@ -67,3 +69,41 @@ def test_a_removed_or_broken_file_is_still_an_input_error(tmp_path, opens):
     with pytest.raises(InputError):  # a failed probe is not remembered
         probe_video(path)
     assert opens["n"] == 3
+
+
+def test_stream_video_probes_and_streams_with_one_open(tmp_path, opens):
+    path = clip(tmp_path / "a.mp4", 8)
+    frames = list(iter_frames(path))
+    info, stream = stream_video(path)
+    assert info.frames == 8 and info.size_px == (160, 120)
+    assert opens["n"] == 2  # iter_frames' open and stream_video's
+    got = list(stream)
+    assert len(got) == 8 and all(np.array_equal(a, b) for a, b in zip(got, frames))
+    assert probe_video(path) == info and opens["n"] == 2  # remembered: no third open
+
+
+def test_stream_video_refuses_what_the_probe_refuses_and_remembers_nothing(tmp_path, opens):
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"not a video")
+    with pytest.raises(InputError, match="cannot be opened"):
+        stream_video(junk)
+    with pytest.raises(InputError, match="missing"):
+        stream_video(tmp_path / "none.mp4")
+    with pytest.raises(InputError, match="cannot be opened"):
+        probe_video(junk)  # not remembered as good
+    assert opens["n"] == 2
+
+
+def test_a_forward_tracking_run_of_a_new_video_opens_it_once(tmp_path, opens):
+    from pipelines.tracking import LKTracker, SSDTracker
+
+    scene = wandering_scene(10, grid=(3, 2), spacing_px=30.0, amplitude_px=4.0, size_px=(160, 120), seed=1)
+    path = write_blob_video(tmp_path / "a.mp4", scene)
+    for n, tracker in enumerate([SSDTracker(), LKTracker()], start=1):
+        clear_probe_cache()
+        track = tracker.track(path, scene.uv_px[0])
+        assert opens["n"] == n
+        assert np.nanmax(np.abs(track.uv_px - scene.uv_px)) < 1.0
+    clear_probe_cache()
+    SSDTracker().track(path, scene.uv_px[9], start_frame=9, direction=-1)
+    assert opens["n"] == 4  # backward: the probe, then a chunk from frame 0 (BACKWARD_CHUNK_FRAMES > 10)
