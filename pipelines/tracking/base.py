@@ -19,6 +19,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import Progress, silent
+from pipelines.read_ahead import read_ahead
 from pipelines.video import iter_frames, probe_video, stream_video
 from pipelines.working_scale import WorkingScale
 
@@ -178,19 +179,20 @@ def open_forward(video_path: str | Path, start_frame: int, direction: int) -> It
 def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScale | None = None,
                   source: Iterator[np.ndarray] | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
-    (None: as recorded).  Forward streams one frame at a time, from ``source`` when given (the
-    video's frames from ``frames.start``: :func:`open_forward`; closed at the end); backward decodes
-    chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    (None: as recorded).  Forward streams from ``source`` when given (the video's frames from
+    ``frames.start``: :func:`open_forward`), decoded and shrunk by a background thread a few frames
+    ahead (:mod:`pipelines.read_ahead`); backward decodes chunks of :data:`BACKWARD_CHUNK_FRAMES`
+    frames and yields them reversed."""
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
         reader = iter_frames(video_path, start=idx[0]) if source is None else source
-        frames_in = _shrunk(reader, len(idx), shrink)
+        ahead = read_ahead(_shrunk(reader, len(idx), shrink))
         try:
-            for i, gray in enumerate(frames_in):
+            for i, gray in enumerate(ahead):
                 yield idx[0] + i, gray
         finally:
-            frames_in.close()  # a run that stops early lets the capture go now
+            ahead.close()  # a run that stops early stops the decoding and lets the capture go now
         return
     hi = idx[0]
     lo_end = idx[-1]

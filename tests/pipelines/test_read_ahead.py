@@ -1,0 +1,64 @@
+"""Decoding ahead in a background thread (pipelines.read_ahead): same items, same order, errors
+where they happened, bounded, and stopped when the caller stops."""
+
+import threading
+import time
+
+import pytest
+
+from pipelines.read_ahead import read_ahead
+
+
+def _ahead_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == "read-ahead"]
+
+
+def test_the_items_in_their_order():
+    assert list(read_ahead(iter(range(100)), depth=3)) == list(range(100))
+    assert list(read_ahead(iter([]))) == []
+
+
+def test_an_error_is_raised_where_the_stream_broke():
+    def source():
+        yield 1
+        yield 2
+        raise ValueError("frame 3 will not decode")
+
+    got = []
+    with pytest.raises(ValueError, match="frame 3"):
+        for x in read_ahead(source()):
+            got.append(x)
+    assert got == [1, 2]
+
+
+def test_the_producer_stays_at_most_depth_ahead():
+    produced = []
+
+    def source():
+        for i in range(50):
+            produced.append(i)
+            yield i
+
+    stream = read_ahead(source(), depth=4)
+    assert next(stream) == 0
+    time.sleep(0.2)  # let the producer run as far as it may
+    # 4 queued, one taken, at most one more made and waiting to be queued
+    assert len(produced) <= 1 + 4 + 1
+    assert list(stream) == list(range(1, 50))
+
+
+def test_closing_early_stops_the_thread_and_closes_the_source_there():
+    closed_in = []
+
+    def source():
+        try:
+            for i in range(10_000):
+                yield i
+        finally:
+            closed_in.append(threading.current_thread().name)
+
+    stream = read_ahead(source(), depth=2)
+    assert [next(stream) for _ in range(3)] == [0, 1, 2]
+    stream.close()
+    assert closed_in == ["read-ahead"]  # closed by the thread that ran it
+    assert not _ahead_threads()
