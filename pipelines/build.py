@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import warnings as _warnings
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from db.errors import InputError
 from db.layout import Layout
 from db.parallel import run_jobs
 from db.progress import Progress, silent
+from pipelines import cv_threads
 from pipelines.build_report import BuildReport, TakeReport
 from pipelines.cameras import CameraSet
 from pipelines.capture import Capture, Take, check_views, open_capture
@@ -214,9 +216,12 @@ def normalize_take(ws: Workspace, take: Take, layout: Layout, neutral_mm: np.nda
 def _run_takes(capture: Capture, ws: Workspace, takes: list[Take], jobs: int, stage: str, job, *args,
                progress: Progress) -> dict[str, str]:
     """``job(capture_root, work_root, kind, name, *args, progress)`` for every take, in ``jobs``
-    processes (:func:`db.parallel.run_jobs`); returns each take's fingerprint by ``kind:name``."""
+    processes (:func:`db.parallel.run_jobs`); returns each take's fingerprint by ``kind:name``.  The
+    workers are forked with OpenCV single-threaded (one worker per core; a forked worker cannot change
+    the count itself: :mod:`pipelines.cv_threads`)."""
     arguments = [(str(capture.root), str(ws.root), t.kind, t.name, *args) for t in takes]
-    fps = run_jobs(job, arguments, jobs, stage, progress, pass_progress=True)
+    with cv_threads.single_threaded() if jobs > 1 else nullcontext():
+        fps = run_jobs(job, arguments, jobs, stage, progress, pass_progress=True)
     return {t.kind + ":" + t.name: fp for t, fp in zip(takes, fps)}
 
 

@@ -59,3 +59,59 @@ def test_tracking_leaves_the_count_as_it_was(two_threads, tmp_path):
     assert seen and set(seen) == {1}  # the steps ran with one OpenCV thread
     assert cv2.getNumThreads() == 2
     assert np.isfinite(track.uv_px[0]).all()
+
+
+_FORKED_TRACKING = r"""
+import sys
+import cv2
+import numpy as np
+from db.parallel import run_jobs
+from pipelines import cv_threads
+from tests.pipelines.test_cv_threads import track_in_worker
+
+img = np.random.default_rng(0).integers(0, 255, (1080, 1920), dtype=np.uint8)
+for _ in range(5):
+    cv2.GaussianBlur(img, (0, 0), 3)  # the parent's OpenCV pool is up, as after a calibration
+cv2.setNumThreads(2)
+counts = run_jobs(track_in_worker, [(sys.argv[1],), (sys.argv[1],)], 2, "tracking")
+with cv_threads.single_threaded():  # the build forks its workers like this
+    counts += run_jobs(track_in_worker, [(sys.argv[1],), (sys.argv[1],)], 2, "tracking")
+print(counts)
+"""
+
+
+def track_in_worker(video: str) -> int:
+    """Track ``video`` (a worker process's job); returns OpenCV's thread count during the steps."""
+    from pipelines.tracking import SSDTracker
+    from tests.pipelines.blobvideo import occlusion_scene
+
+    seen = []
+    SSDTracker().track(video, occlusion_scene(12, hidden=(4, 8)).uv_px[0],
+                       progress=lambda *a: seen.append(cv2.getNumThreads()))
+    return seen[-1]
+
+
+def test_tracking_in_forked_workers_does_not_hang(tmp_path):
+    """Setting OpenCV's thread count in a process forked after the parent used the pool hangs for
+    good; the tracker's workers must never do it (they keep the parent's count)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tests.pipelines.blobvideo import occlusion_scene, write_blob_video
+
+    video = write_blob_video(tmp_path / "occ.mp4", occlusion_scene(12, hidden=(4, 8)), noise_std=2.0)
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", _FORKED_TRACKING, str(video)], cwd=root, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            env={**os.environ, "PYTHONPATH": str(root)})
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail("tracking in forked workers hung (OpenCV's thread count changed after a fork)")
+    assert proc.returncode == 0, err
+    assert out.split()[-1:] and eval(out.strip()) == [2, 2, 1, 1]  # the parent's count, inherited
