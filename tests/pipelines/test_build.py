@@ -214,6 +214,55 @@ def test_the_guis_take_step_works_at_the_captures_working_height(built, tmp_path
     assert int(np.load(work / "units" / unit / "tracks.npz")["work_height_px"]) == 400
 
 
+_BUILD_IN_WORKERS = r"""
+import sys
+import cv2
+import numpy as np
+from workbench.cli import main
+
+img = np.random.default_rng(0).integers(0, 255, (1080, 1920), dtype=np.uint8)
+for _ in range(5):
+    cv2.GaussianBlur(img, (0, 0), 3)  # OpenCV's pool is up in the parent, as after a calibration
+sys.exit(main(["build", *sys.argv[1:], "--quiet"]))
+"""
+
+
+def test_a_build_with_worker_processes_finishes_and_matches_the_one_process_build(built, tmp_path):
+    """``--jobs 2`` (the command's default on two cores) forks the take workers; a build whose workers
+    hang (OpenCV's thread count changed after the fork, pipelines/cv_threads.py) fails here instead of
+    hanging the suite, and the workers' tracks are the in-process build's."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    root, _, _, _ = built
+    units = sorted(p.name for p in (root / "units").iterdir())[:2]
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(root / "work" / "calibration.json", work / "calibration.json")  # the cameras do not change
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", _BUILD_IN_WORKERS, str(root), "-o", str(tmp_path / "two.h5"),
+                             "--work", str(work), "--jobs", "2", "--units", ",".join(units)],
+                            cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)}, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=240)  # ~15 s on two cores
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail("the build with --jobs 2 hung")
+    assert proc.returncode == 0, err
+    alone = tmp_path / "alone"  # the same units in this process (pass 2's template is theirs alone)
+    alone.mkdir()
+    shutil.copy(root / "work" / "calibration.json", alone / "calibration.json")
+    run_build(root, tmp_path / "one.h5", work_dir=alone, units=units, settings=BuildSettings(jobs=1))
+    for unit in units:
+        workers = np.load(work / "units" / unit / "tracks.npz")["uv_px"]
+        one_process = np.load(alone / "units" / unit / "tracks.npz")["uv_px"]
+        assert np.isfinite(workers).any() and np.array_equal(workers, one_process, equal_nan=True)
+
+
 # -- bad input -------------------------------------------------------------------------------------------
 
 def run_cli(*args) -> int:
