@@ -231,28 +231,15 @@ def test_a_build_with_worker_processes_finishes_and_matches_the_one_process_buil
     """``--jobs 2`` (the command's default on two cores) forks the take workers; a build whose workers
     hang (OpenCV's thread count changed after the fork, pipelines/cv_threads.py) fails here instead of
     hanging the suite, and the workers' tracks are the in-process build's."""
-    import os
-    import signal
-    import subprocess
-    import sys
+    from tests.pipelines.timeboxed import run_timeboxed
 
     root, _, _, _ = built
     units = sorted(p.name for p in (root / "units").iterdir())[:2]
     work = tmp_path / "work"
     work.mkdir()
     shutil.copy(root / "work" / "calibration.json", work / "calibration.json")  # the cameras do not change
-    repo = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, "-c", _BUILD_IN_WORKERS, str(root), "-o", str(tmp_path / "two.h5"),
-                             "--work", str(work), "--jobs", "2", "--units", ",".join(units)],
-                            cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)}, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=240)  # ~15 s on two cores
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-        pytest.fail("the build with --jobs 2 hung")
-    assert proc.returncode == 0, err
+    run_timeboxed(_BUILD_IN_WORKERS, [root, "-o", tmp_path / "two.h5", "--work", work, "--jobs", "2",
+                                      "--units", ",".join(units)], 240, "the build with --jobs 2")  # ~15 s
     alone = tmp_path / "alone"  # the same units in this process (pass 2's template is theirs alone)
     alone.mkdir()
     shutil.copy(root / "work" / "calibration.json", alone / "calibration.json")

@@ -1,5 +1,6 @@
 """OpenCV's thread count around the tracker's many small calls (pipelines.cv_threads)."""
 
+import ast
 import threading
 
 import cv2
@@ -94,24 +95,9 @@ def track_in_worker(video: str) -> int:
 def test_tracking_in_forked_workers_does_not_hang(tmp_path):
     """Setting OpenCV's thread count in a process forked after the parent used the pool hangs for
     good; the tracker's workers must never do it (they keep the parent's count)."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    from pathlib import Path
-
     from tests.pipelines.blobvideo import occlusion_scene, write_blob_video
+    from tests.pipelines.timeboxed import run_timeboxed
 
     video = write_blob_video(tmp_path / "occ.mp4", occlusion_scene(12, hidden=(4, 8)), noise_std=2.0)
-    root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, "-c", _FORKED_TRACKING, str(video)], cwd=root, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
-                            env={**os.environ, "PYTHONPATH": str(root)})
-    try:
-        out, err = proc.communicate(timeout=120)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-        pytest.fail("tracking in forked workers hung (OpenCV's thread count changed after a fork)")
-    assert proc.returncode == 0, err
-    assert out.split()[-1:] and eval(out.strip()) == [2, 2, 1, 1]  # the parent's count, inherited
+    out = run_timeboxed(_FORKED_TRACKING, [video], 120, "tracking in forked workers")
+    assert ast.literal_eval(out.strip().splitlines()[-1]) == [2, 2, 1, 1]  # the parent's count, inherited
