@@ -61,3 +61,26 @@ def test_closing_early_stops_the_thread_and_closes_the_source_there():
     stream.close()
     assert closed_in == ["read-ahead"]  # closed by the thread that ran it
     assert not _ahead_threads()
+
+
+@pytest.mark.parametrize("tracker_name", ["ssd", "lk"])
+def test_a_cancelled_tracking_run_stops_its_decoding_at_once(tmp_path, tracker_name):
+    """A cancel from ``progress`` (the GUI's button) ends the run's decoding thread before the
+    exception reaches the caller, not when the traceback is dropped: the trackers hold their frame
+    stream only in the loop (a stream kept in a local would keep the thread parked on a full queue,
+    with the video open, for as long as the traceback lives)."""
+    from db.errors import Cancelled
+    from pipelines.tracking import LKTracker, SSDTracker
+    from tests.pipelines.blobvideo import wandering_scene, write_blob_video
+
+    scene = wandering_scene(40, grid=(3, 2), spacing_px=30.0, amplitude_px=4.0, size_px=(160, 120), seed=1)
+    video = write_blob_video(tmp_path / "a.mp4", scene)
+    tracker = SSDTracker() if tracker_name == "ssd" else LKTracker()
+
+    def cancel(stage, done, total):
+        raise Cancelled("stopped by the operator")
+
+    with pytest.raises(Cancelled) as caught:
+        tracker.track(video, scene.uv_px[0], progress=cancel)
+    assert caught.value is not None  # the traceback (and the run's frames) are still alive here
+    assert not _ahead_threads()
