@@ -2,9 +2,9 @@
 pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions);
 whole stages of one tracking step built from them: :mod:`pipelines.tracking.step_kernels`.
 
-Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` float32 is a frame crop
+Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` is the frame, uint8 or float
 (:class:`~pipelines.tracking.patches.FrameView` ``.img``); positions ``uv (N, 2)`` float64 are
-``(u, v)`` px *in the crop* (pixel centres at integers); a patch of half width ``half`` has
+``(u, v)`` px in it (pixel centres at integers); a patch of half width ``half`` has
 ``P = 2 * half + 1`` pixels a side, stored row-major (row = v).  Weights ``w (P*P,)`` float64 sum to 1.
 
 Sampling is true bilinear interpolation with edge replication (OpenCV ``BORDER_REPLICATE``), in
@@ -37,7 +37,7 @@ def _axis(coord, half, size, i0, i1, frac):
 
 @njit(cache=True)
 def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
-    """Bilinear patch centred on crop position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
+    """Bilinear patch centred on position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
     position is not finite); ``ix0 .. fy`` are (P,) scratch arrays."""
     p = 2 * half + 1
     if not (np.isfinite(u) and np.isfinite(v)):
@@ -59,7 +59,7 @@ def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
 
 @njit(cache=True)
 def sample_patches(img, uv, half):
-    """(N, P, P) float32 bilinear patches centred on crop positions ``uv (N, 2)``."""
+    """(N, P, P) float32 bilinear patches centred on positions ``uv (N, 2)``."""
     n, p = uv.shape[0], 2 * half + 1
     out = np.empty((n, p, p), np.float32)
     buf = np.empty(p * p)
@@ -118,12 +118,12 @@ def ncc_residuals(patches, t0, w):
 def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """Inverse-compositional Gauss-Newton translation, gain and offset normalized, per marker.
 
-    ``uv (N, 2)`` start (crop px); template model: ``t0 (N, P*P)`` zero-mean templates, ``grad_w
+    ``uv (N, 2)`` start (px); template model: ``t0 (N, P*P)`` zero-mean templates, ``grad_w
     (N, 2, P*P)`` gradients times ``w``, ``hinv (N, 2, 2)`` inverse Hessians, ``std (N,)`` weighted
     stds.  A marker stops when both step components are below ``tol`` px (its residual: the patch
     before that step) or after ``iterations`` steps (its residual: where it ended).  One that moved
     more than ``max_shift`` px (or not finite) goes back to its start, with the residual there.
-    Returns positions (N, 2) crop px and residuals (N,)."""
+    Returns positions (N, 2) px and residuals (N,)."""
     n, pp = t0.shape
     p = int(np.sqrt(pp) + 0.5)
     half = p // 2

@@ -19,26 +19,16 @@ REFINE_TOL_PX = 0.01
 
 
 class FrameView:
-    """The part of one gray frame around a set of positions, as float32, padded by edge replication
-    so that every patch and search window of radius ``margin_px`` around them can be sliced.
+    """One gray frame as the patch operations see it: ``img`` is the frame itself (no copy, any real
+    dtype; the compiled kernels read it as float64, so a uint8 frame gives exactly what a float32 copy
+    of it would).  Samples beyond the frame repeat its edge pixels
+    (OpenCV ``BORDER_REPLICATE``): the kernels clamp their taps to the frame.
 
-    ``inside(uv, radius)`` tells which positions keep a window of ``radius`` inside the real frame."""
+    ``inside(uv, radius)`` tells which positions keep a window of ``radius`` inside the frame."""
 
-    def __init__(self, gray: np.ndarray, uv_px: np.ndarray, margin_px: int):
+    def __init__(self, gray: np.ndarray):
+        self.img = gray
         self.height, self.width = gray.shape
-        pts = uv_px[np.isfinite(uv_px).all(axis=1)]
-        if len(pts) == 0:
-            pts = np.array([[self.width / 2, self.height / 2]])
-        lo = np.floor(pts.min(axis=0)).astype(int) - margin_px - 2
-        hi = np.ceil(pts.max(axis=0)).astype(int) + margin_px + 3
-        x0, y0 = max(lo[0], 0), max(lo[1], 0)
-        x1, y1 = min(hi[0], self.width), min(hi[1], self.height)
-        crop = gray[y0:y1, x0:x1].astype(np.float32)
-        pad = (max(y0 - lo[1], 0), max(hi[1] - y1, 0), max(x0 - lo[0], 0), max(hi[0] - x1, 0))
-        if any(pad):
-            crop = cv2.copyMakeBorder(crop, *pad, cv2.BORDER_REPLICATE)
-        self.img = crop
-        self.x0, self.y0 = lo[0], lo[1]
 
     def inside(self, uv_px: np.ndarray, radius: float) -> np.ndarray:
         """(N,) bool: the square window of ``radius`` px around each position lies in the frame (False
@@ -48,17 +38,12 @@ class FrameView:
 
     def sample(self, uv_px: np.ndarray, half: int) -> np.ndarray:
         """(N, P, P) float32 bilinear samples centred exactly on ``uv_px (N, 2)`` (sub-pixel; edge
-        pixels replicated beyond the crop; NaN patch for a NaN position)."""
+        pixels replicated beyond the frame; NaN patch for a NaN position)."""
         return kn.sample_patches(self.img, self.local(uv_px), int(half))
 
     def local(self, uv_px: np.ndarray) -> np.ndarray:
-        """``uv_px (N, 2)`` frame px as (N, 2) float64 px in the crop ``img``."""
-        return np.asarray(uv_px, np.float64).reshape(-1, 2) - np.array([self.x0, self.y0], np.float64)
-
-    def window(self, centre_px: np.ndarray, half: int) -> np.ndarray:
-        """The (P, P) window at integer ``centre_px (2,)`` (no interpolation)."""
-        cx, cy = int(centre_px[0]) - self.x0, int(centre_px[1]) - self.y0
-        return self.img[cy - half:cy + half + 1, cx - half:cx + half + 1]
+        """``uv_px (N, 2)`` frame px as the kernels take them: (N, 2) float64."""
+        return np.asarray(uv_px, np.float64).reshape(-1, 2)
 
 
 _DISCS: dict[float, tuple[int, np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -96,18 +81,21 @@ def ssd_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, s
     s = 2 * search_half + 1
     r = half + search_half
     out = np.empty((len(centres_px), s, s), np.float32)
-    cx = centres_px[:, 0].astype(int) - view.x0
-    cy = centres_px[:, 1].astype(int) - view.y0
+    cx = centres_px[:, 0].astype(int)
+    cy = centres_px[:, 1].astype(int)
     img = view.img
+
+    def block(i: int) -> np.ndarray:  # the search block of marker i, float32 (the frame may be uint8)
+        return img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1].astype(np.float32)
+
     if weights is None:
         for i in range(len(out)):
-            out[i] = cv2.matchTemplate(img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1], templates[i],
-                                       cv2.TM_SQDIFF)
+            out[i] = cv2.matchTemplate(block(i), templates[i], cv2.TM_SQDIFF)
         return out
     wt = (weights[None] * templates).astype(np.float32)
     const = (wt * templates).sum(axis=(1, 2))
     for i in range(len(out)):  # sum w I^2 - 2 sum (w T) I over the search block (+ sum w T^2 below)
-        win = img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1]
+        win = block(i)
         out[i] = cv2.matchTemplate(win * win, weights, cv2.TM_CCORR)
         out[i] -= 2.0 * cv2.matchTemplate(win, wt[i], cv2.TM_CCORR)
     out += const[:, None, None]
@@ -216,7 +204,7 @@ def refine_translation(view: FrameView, uv_px: np.ndarray, model: TemplateModel,
                          np.ascontiguousarray(model.grad_w, f64).reshape(n, 2, p * p),
                          np.ascontiguousarray(model.hinv, f64), np.ascontiguousarray(model.std, f64),
                          unit_weights(weights).reshape(p * p), int(iterations), float(max_shift_px), REFINE_TOL_PX)
-    return pos + np.array([view.x0, view.y0], f64), res
+    return pos, res
 
 
 def marker_appearance(view: FrameView, uv_px: np.ndarray, diameter_px: float) -> tuple[np.ndarray, np.ndarray]:

@@ -45,7 +45,7 @@ def quick_match(run, view: pt.FrameView, guess_px: np.ndarray, act: np.ndarray) 
     template there (Gauss-Newton, at most ``QUICK_MAX_SHIFT_PX``); settled when the residual is at most
     ``QUICK_MAX_RESIDUAL``.  A marker whose search block would leave the frame is not settled."""
     a = run.anchor
-    done, uv, res = sk.quick(view.img, view.x0, view.y0, view.width, view.height,
+    done, uv, res = sk.quick(view.img, view.width, view.height,
                              np.ascontiguousarray(guess_px, np.float64), np.asarray(act, np.int64), a.t0, a.grad_w,
                              a.hinv, a.std, pt.unit_weights(run.fit_weights), run.half + run.search_half,
                              QUICK_MAX_SHIFT_PX, QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
@@ -102,7 +102,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     rows, model = act[i], run.anchor
     app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
     found, res, c, verdict = sk.settle(
-        view.img, view.x0, view.y0, view.width, view.height, found, res, done, rows, model.t0, model.grad_w,
+        view.img, view.width, view.height, found, res, done, rows, model.t0, model.grad_w,
         model.hinv, model.std, np.ascontiguousarray(tmpl), pt.unit_weights(run.fit_weights), run.half, app_half,
         centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit, o["drift_control"], o["occlusion"],
         DRIFT_AGREE_PX, MAX_RESIDUAL, FALLBACK_CONFIDENCE, MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO,

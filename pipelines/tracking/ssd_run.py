@@ -110,7 +110,7 @@ class Run:
     # --- start frame -------------------------------------------------------------------------
     def seed(self, gray: np.ndarray) -> None:
         self.prev_gray = gray
-        view = pt.FrameView(gray, self.uv, self._margin())
+        view = pt.FrameView(gray)
         s = self.has_seed
         diam = self.given_diameter_px
         if diam is None:
@@ -142,7 +142,7 @@ class Run:
             guess = np.where(old_seen[:, None], self.uv + VELOCITY_DAMPING * self.vel, self.pred)
         else:
             guess = np.where(old_seen[:, None], self.uv, self.pred)
-        view = pt.FrameView(gray, np.vstack([guess, old_uv]), self._margin())
+        view = pt.FrameView(gray)
         quick = None
         if o["predict"] and len(act):
             # the fast path at the constant-velocity guess first: a marker it settles needs no flow
@@ -152,7 +152,6 @@ class Run:
                 flow = act[~quick.done]
             if len(flow):
                 guess[flow] = self._flow_prediction(gray, guess[flow], flow)
-                view = self._covering(view, gray, guess, old_uv)
         self.prev_gray = gray
         new_uv = np.full_like(self.uv, np.nan)
         status = self.status.copy()
@@ -168,7 +167,6 @@ class Run:
         if o["occlusion"]:
             if o["predict"]:  # judge and look for unseen markers where their own lip went this frame
                 guess = self._lip_prediction(old_uv, old_seen, guess, new_uv, status, conf)
-                view = self._covering(view, gray, guess, old_uv)
             reacquire(self, view, guess, new_uv, status, conf)
             if o["redetect"]:
                 redetect_lost(self, gray, view, guess, new_uv, status, conf)
@@ -208,15 +206,6 @@ class Run:
         base = np.where(old_seen[:, None], old_uv, self.pred)
         use = guided & self.on_a_lip & np.isfinite(base).all(axis=1)
         return np.where(use[:, None], base + motion, guess)
-
-    def _covering(self, view: pt.FrameView, gray: np.ndarray, guess: np.ndarray, old_uv: np.ndarray) -> pt.FrameView:
-        """``view``, or a new one when a prediction moved outside what it covers."""
-        g = guess[np.isfinite(guess).all(axis=1)]
-        h, w = view.img.shape
-        m = self._margin()
-        if len(g) == 0 or ((g >= [view.x0 + m, view.y0 + m]) & (g <= [view.x0 + w - m, view.y0 + h - m])).all():
-            return view
-        return pt.FrameView(gray, np.vstack([guess, old_uv]), m)
 
     def _flow_prediction(self, gray: np.ndarray, fallback: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Where the seen markers ``index (N,)`` went: pyramidal Lucas-Kanade with a window much larger
@@ -272,6 +261,3 @@ class Run:
 
     def _mark(self, mask: np.ndarray, status: TrackStatus) -> None:
         self.uv[mask], self.status[mask], self.conf[mask] = np.nan, status, 0.0
-
-    def _margin(self) -> int:
-        return self.half + self.search_half + 4

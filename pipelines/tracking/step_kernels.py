@@ -3,9 +3,9 @@ following (:func:`settle`), called by :mod:`pipelines.tracking.ssd_follow`.  The
 kernels of :mod:`pipelines.tracking.kernels` in one call each: a step follows ~41 markers, the fast
 path settles most of them, and its cost had been mostly the Python between the kernels.
 
-Positions in and out are frame px; ``img`` is the frame crop with origin ``x0, y0``
-(:class:`~pipelines.tracking.patches.FrameView`).  The thresholds are arguments, never module
-constants: numba's disk cache would keep a changed constant's old value.
+Positions in and out are frame px; ``img`` is the frame (:class:`~pipelines.tracking.patches.FrameView`).
+The thresholds are arguments, never module constants: numba's disk cache would keep a changed
+constant's old value.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def _window_inside(u, v, radius, width, height):
 
 
 @njit(cache=True)
-def _refine_rows(img, x0, y0, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol):
+def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol):
     """:func:`~pipelines.tracking.kernels.refine` (4 iterations) of the positions ``uv[index]``
     (frame px) with the template models of rows ``rows`` of ``t0 (K, P, P)``, ``grad_w (K, 2, P*P)``,
     ``hinv (K, 2, 2)``, ``std (K,)`` under unit weights ``w (P, P)``: positions (M, 2) frame px and
@@ -51,17 +51,13 @@ def _refine_rows(img, x0, y0, uv, index, rows, t0, grad_w, hinv, std, w, max_shi
     pp = w.size
     start = np.empty((m, 2))
     for j in range(m):
-        start[j, 0], start[j, 1] = uv[index[j], 0] - x0, uv[index[j], 1] - y0
-    pos, res = refine(img, start, t0[rows].reshape(m, pp), grad_w[rows], hinv[rows], std[rows], w.reshape(pp), 4,
-                      max_shift, tol)
-    for j in range(m):
-        pos[j, 0] += x0
-        pos[j, 1] += y0
-    return pos, res
+        start[j, 0], start[j, 1] = uv[index[j], 0], uv[index[j], 1]
+    return refine(img, start, t0[rows].reshape(m, pp), grad_w[rows], hinv[rows], std[rows], w.reshape(pp), 4,
+                  max_shift, tol)
 
 
 @njit(cache=True)
-def quick(img, x0, y0, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, reach, max_shift,
+def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, reach, max_shift,
           max_residual, tol):
     """The tracker's fast path (:func:`pipelines.tracking.ssd_follow.quick_match`) for N markers
     predicted at ``guess (N, 2)`` frame px: where the window of ``reach`` px around the rounded guess
@@ -83,7 +79,7 @@ def quick(img, x0, y0, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std
     if m == 0:
         return done, uv, res
     take = take[:m]
-    pos, rr = _refine_rows(img, x0, y0, guess, take, rows[take], a_t0, a_grad_w, a_hinv, a_std, w, max_shift, tol)
+    pos, rr = _refine_rows(img, guess, take, rows[take], a_t0, a_grad_w, a_hinv, a_std, w, max_shift, tol)
     for j in range(m):
         if rr[j] <= max_residual:
             k = take[j]
@@ -93,7 +89,7 @@ def quick(img, x0, y0, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std
 
 
 @njit(cache=True)
-def settle(img, x0, y0, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a_std, tmpl, w,
+def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a_std, tmpl, w,
            half, app_half, centre_i, near_i, ring_i, seed_contrast, ring_lim, drift, occlusion,
            drift_agree, max_residual, fallback, min_ratio, full_ratio, tol):
     """The end of one tracking step for N followed markers (:func:`pipelines.tracking.ssd_follow.follow`):
@@ -118,7 +114,7 @@ def settle(img, x0, y0, width, height, found, res, done, rows, a_t0, a_grad_w, a
     redo = np.zeros(n, np.bool_)
     searched = np.flatnonzero(~done)
     if drift and searched.size:
-        pos, res_a = _refine_rows(img, x0, y0, found, searched, rows[searched], a_t0, a_grad_w, a_hinv, a_std, w,
+        pos, res_a = _refine_rows(img, found, searched, rows[searched], a_t0, a_grad_w, a_hinv, a_std, w,
                                   2.0, tol)
         for j in range(searched.size):
             k = searched[j]
@@ -132,7 +128,7 @@ def settle(img, x0, y0, width, height, found, res, done, rows, a_t0, a_grad_w, a
     again = np.flatnonzero(redo)
     if again.size:  # unconfirmed by the anchor: judged frame to frame (appearance may change)
         t0, _, hinv, grad_w, std = template_model(tmpl[again].astype(np.float64), w)
-        pos, res_p = _refine_rows(img, x0, y0, found, again, np.arange(again.size), t0, grad_w, hinv, std, w, 2.0,
+        pos, res_p = _refine_rows(img, found, again, np.arange(again.size), t0, grad_w, hinv, std, w, 2.0,
                                   tol)
         for j in range(again.size):
             k = again[j]
@@ -141,7 +137,7 @@ def settle(img, x0, y0, width, height, found, res, done, rows, a_t0, a_grad_w, a
     at = np.empty((n, 2))
     for k in range(n):
         ok[k] = _window_inside(found[k, 0], found[k, 1], half, width, height)
-        at[k, 0], at[k, 1] = (found[k, 0] - x0, found[k, 1] - y0) if ok[k] else (0.0 - x0, 0.0 - y0)
+        at[k, 0], at[k, 1] = (found[k, 0], found[k, 1]) if ok[k] else (0.0, 0.0)
     contrast, ring = appearance(img, at, app_half, centre_i, near_i, ring_i)
     conf = np.empty(n)
     verdict = np.full(n, SETTLED, np.int64)

@@ -237,7 +237,7 @@ def test_refine_with_a_nan_start_gives_nan_and_leaves_the_others():
 # --- appearance, surface minimum, guides ----------------------------------------------------------
 def test_appearance_matches_numpy_on_real_and_random_positions(real):
     (g0, _), uv0, _ = real
-    view = pt.FrameView(g0.astype(np.uint8), uv0, 30)
+    view = pt.FrameView(g0.astype(np.uint8))
     uv = np.vstack([uv0, uv0 + 3.7])
     diameter = 6.0
     half, centre_i, near_i, ring_i = pt.appearance_masks(diameter)

@@ -28,7 +28,7 @@ def test_sample_is_bilinear_interpolation_at_subpixel_positions():
     rng = np.random.default_rng(1)
     img = rng.integers(0, 255, (60, 80)).astype(np.uint8)
     uv = np.array([[30.25, 20.5], [41.8, 33.1]])
-    view = pt.FrameView(img, uv, 8)
+    view = pt.FrameView(img)
     got = view.sample(uv, 3)
     f = img.astype(np.float64)
     for n, (u, v) in enumerate(uv):
@@ -41,13 +41,23 @@ def test_sample_is_bilinear_interpolation_at_subpixel_positions():
         np.testing.assert_allclose(got[n], want, atol=1e-4)  # true bilinear (pipelines.tracking.kernels)
 
 
+def test_a_view_of_the_uint8_frame_samples_as_its_float_copy_with_edges_replicated_beyond_it():
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (40, 50)).astype(np.uint8)
+    uv = np.array([[0.3, 0.6], [48.7, 39.2], [-2.5, 20.25], [25.5, 41.0]])  # at and beyond the edges
+    got = pt.FrameView(img).sample(uv, 4)
+    np.testing.assert_array_equal(got, pt.FrameView(img.astype(np.float32)).sample(uv, 4))
+    padded = cv2.copyMakeBorder(img, 10, 10, 10, 10, cv2.BORDER_REPLICATE)
+    np.testing.assert_array_equal(got, pt.FrameView(padded).sample(uv + 10, 4))
+
+
 def test_refine_translation_recovers_a_subpixel_shift_and_gives_up_beyond_max_shift():
     truth = np.array([[200.0, 150.0], [260.0, 180.0]])
     shift = np.array([0.37, -0.61])
-    seed_view = pt.FrameView(blob_image(truth), truth, 20)
+    seed_view = pt.FrameView(blob_image(truth))
     w = pt.gaussian_weights(5, 2.5)
     model = pt.template_model(seed_view.sample(truth, 5), w)
-    moved = pt.FrameView(blob_image(truth + shift), truth, 20)
+    moved = pt.FrameView(blob_image(truth + shift))
     found, res = pt.refine_translation(moved, truth, model, w)
     assert np.abs(found - (truth + shift)).max() < 0.03
     assert (res < 0.05).all()
