@@ -321,24 +321,46 @@ def surface_minimum(surface, cost, use_cost, subpixel):
 
 
 @njit(cache=True)
+def _guide_mean(disp, order_row, allowed_row, n_guides):
+    """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in
+    ``order_row`` / ``allowed_row (K-1,)``: (du, dv, count); (0, 0, 0) without guides."""
+    du = dv = 0.0
+    count = 0
+    for j in range(order_row.size):
+        if count >= n_guides:
+            break
+        g = order_row[j]
+        if allowed_row[j] and np.isfinite(disp[g, 0]) and np.isfinite(disp[g, 1]):
+            du += disp[g, 0]
+            dv += disp[g, 1]
+            count += 1
+    if count > 0:
+        du /= count
+        dv /= count
+    return du, dv, count
+
+
+@njit(cache=True)
 def guided_motion(disp, order, allowed, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in each row
     of ``order (R, K-1)`` / ``allowed (R, K-1)``: motion (R, 2) (0 without guides), counts (R,)."""
-    r_, m = order.shape
+    r_ = order.shape[0]
     motion = np.zeros((r_, 2))
     counts = np.zeros(r_, np.int64)
     for r in range(r_):
-        for j in range(m):
-            if counts[r] >= n_guides:
-                break
-            g = order[r, j]
-            if allowed[r, j] and np.isfinite(disp[g, 0]) and np.isfinite(disp[g, 1]):
-                motion[r, 0] += disp[g, 0]
-                motion[r, 1] += disp[g, 1]
-                counts[r] += 1
-        if counts[r] > 0:
-            motion[r, 0] /= counts[r]
-            motion[r, 1] /= counts[r]
+        motion[r, 0], motion[r, 1], counts[r] = _guide_mean(disp, order[r], allowed[r], n_guides)
+    return motion, counts
+
+
+@njit(cache=True)
+def guided_motion_of(disp, order, allowed, rows, n_guides):
+    """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``
+    (no copy of them), in place in (K, ...) results: motion (K, 2) and counts (K,), zero elsewhere."""
+    k = order.shape[0]
+    motion = np.zeros((k, 2))
+    counts = np.zeros(k, np.int64)
+    for r in rows:
+        motion[r, 0], motion[r, 1], counts[r] = _guide_mean(disp, order[r], allowed[r], n_guides)
     return motion, counts
 
 

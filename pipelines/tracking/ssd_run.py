@@ -14,8 +14,9 @@ import numpy as np
 
 from db.errors import InputError
 from pipelines.tracking import patches as pt
+from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
-from pipelines.tracking.guides import ANY_GROUP, guide_order, guided_motion
+from pipelines.tracking.guides import ANY_GROUP, GUIDE_NEIGHBOURS, guide_order
 from pipelines.tracking.identity import SAME_BLOB_FRACTION, resolve_conflicts
 from pipelines.tracking.ssd_follow import follow, quick_match
 from pipelines.tracking.ssd_params import (
@@ -59,17 +60,15 @@ def jumped(disp_px: np.ndarray, motion_px: np.ndarray, diameter_px: float) -> np
     ``motion_px (K, 2)``: by more than ``MAX_GUIDE_DEVIATION`` diameters (the inner lip outruns the
     middle lip when the mouth opens), or by more than ``MAX_GUIDE_ACROSS`` across that motion; guides
     slower than ``GUIDE_DIRECTION_MIN_PX`` give no direction: then the whole deviation may be at most
-    ``MAX_GUIDE_STILL`` diameters.  NaN: False."""
-    dev = disp_px - motion_px
-    speed = np.hypot(*motion_px.T)
-    moving = speed >= GUIDE_DIRECTION_MIN_PX
-    unit = np.where(moving[:, None], motion_px / np.where(moving, speed, 1.0)[:, None], 0.0)
-    size = np.hypot(*dev.T)
-    across = np.abs(dev[:, 0] * unit[:, 1] - dev[:, 1] * unit[:, 0])
-    with np.errstate(invalid="ignore"):
-        return ((size > MAX_GUIDE_DEVIATION * diameter_px)
-                | (moving & (across > MAX_GUIDE_ACROSS * diameter_px))
-                | (~moving & (size > MAX_GUIDE_STILL * diameter_px)))
+    ``MAX_GUIDE_STILL`` diameters.  NaN: False.  Compiled: :func:`step_kernels.jumped`."""
+    return sk.jumped(np.ascontiguousarray(disp_px, np.float64), np.ascontiguousarray(motion_px, np.float64),
+                     float(diameter_px), *_JUMP_LIMITS)
+
+
+#: :func:`jumped`'s thresholds, in the compiled kernels' order.
+_JUMP_LIMITS = (MAX_GUIDE_DEVIATION, MAX_GUIDE_ACROSS, GUIDE_DIRECTION_MIN_PX, MAX_GUIDE_STILL)
+#: Status codes as plain integers for the compiled kernels.
+_CONFLICT, _LOST = int(TrackStatus.CONFLICT), int(TrackStatus.LOST)
 
 
 class Run:
@@ -173,10 +172,7 @@ class Run:
         seen_now = np.isfinite(new_uv).all(axis=1)
         if o["recentre"] and o["subpixel"]:
             recentre(self, view, new_uv, seen_now)
-        both = seen_now & old_seen
-        disp = np.where(both[:, None], new_uv - old_uv, np.nan)
-        self.vel = np.where(both[:, None], disp, np.where(seen_now[:, None], 0.0, self.vel))
-        self._carry_predictions(new_uv, seen_now, disp, status)
+        self._carry_predictions(new_uv, old_uv, old_seen, status)
         self.uv, self.status, self.conf = new_uv, status, conf
         if seen_now.any():
             idx = np.flatnonzero(seen_now)
@@ -187,25 +183,15 @@ class Run:
         """Where each lip-group marker should be after this frame's motion of its seen same-lip guides
         (:mod:`pipelines.tracking.guides`): last position + their mean displacement, (K, 2) px; ``guess``
         for ``ANY_GROUP`` markers and with fewer than ``MIN_GUIDES`` guides seen.  A followed lip marker
-        that moved unlike its guides (:func:`jumped`) jumped onto another
-        blob: it is made LOST (in place) and looked for again at this prediction."""
+        that moved unlike its guides (:func:`jumped`) jumped onto another blob: it is made LOST (in
+        place) and looked for again at this prediction; the others are checked once more without it (a
+        jump must not guide them).  A marker in a conflict coasts (see :meth:`_carry_predictions`): its
+        neighbour is the other track.  Compiled: :func:`step_kernels.lip_prediction`."""
         if len(self.lip_rows) == 0:
             return guess
-        for _ in range(2):  # once more without the jumps: they must not guide the others
-            seen = np.isfinite(new_uv).all(axis=1)
-            both = seen & old_seen
-            disp = np.where(both[:, None], new_uv - old_uv, np.nan)
-            motion, counts = self._guided_motion(disp, self.lip_rows)
-            # a marker in a conflict coasts (see _carry_predictions): its neighbour is the other track
-            guided = (counts >= MIN_GUIDES) & ~self.lost_in_conflict & (status != TrackStatus.CONFLICT)
-            off = jumped(disp, motion, self.diameter)
-            jump = both & guided & self.on_a_lip & off
-            if not jump.any():
-                break
-            new_uv[jump], status[jump], conf[jump] = np.nan, TrackStatus.LOST, 0.0
-        base = np.where(old_seen[:, None], old_uv, self.pred)
-        use = guided & self.on_a_lip & np.isfinite(base).all(axis=1)
-        return np.where(use[:, None], base + motion, guess)
+        return sk.lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, self.pred, self.lip_rows, self.guides,
+                                 self.guide_ok, GUIDE_NEIGHBOURS, self.lost_in_conflict, self.on_a_lip, self.diameter,
+                                 MIN_GUIDES, _CONFLICT, _LOST, *_JUMP_LIMITS)
 
     def _flow_prediction(self, gray: np.ndarray, fallback: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Where the seen markers ``index (N,)`` went: pyramidal Lucas-Kanade with a window much larger
@@ -232,29 +218,17 @@ class Run:
         good &= np.hypot(*(out - fallback).T) <= FLOW_MAX_CORRECTION * self.search_half  # not wild
         return np.where(good[:, None], out, fallback)
 
-    def _carry_predictions(self, new_uv: np.ndarray, seen_now: np.ndarray, disp: np.ndarray,
+    def _carry_predictions(self, new_uv: np.ndarray, old_uv: np.ndarray, old_seen: np.ndarray,
                            status: np.ndarray) -> None:
-        """Unseen markers' predictions move with the mean motion of their seen neighbours when at least
-        ``MIN_GUIDES`` of them are seen, else with their own last velocity, damped every frame.  A marker
-        lost in a conflict coasts on its own velocity: its neighbourhood holds the very track it ran into
-        (two markers passing each other move apart, not together)."""
-        mean, counts = self._guided_motion(disp, np.flatnonzero(~seen_now))
-        coast = self.coast_vel * VELOCITY_DAMPING
-        just_lost = self._seen() & ~seen_now
-        self.lost_in_conflict = np.where(just_lost, status == TrackStatus.CONFLICT, self.lost_in_conflict)
-        guided = (counts >= MIN_GUIDES) & ~self.lost_in_conflict
-        motion = np.where(guided[:, None], mean, coast)
-        last = np.where(self._seen()[:, None], self.uv, self.pred)
-        self.pred = np.where(seen_now[:, None], new_uv, last + motion)
-        self.coast_vel = np.where(seen_now[:, None], self.vel, coast)
-
-    def _guided_motion(self, disp: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`pipelines.tracking.guides.guided_motion` of the markers ``rows`` only (the others get
-        no motion and no guides): ``motion (K, 2)`` px, ``counts (K,)``."""
-        motion, counts = np.zeros_like(disp), np.zeros(len(disp), int)
-        if len(rows):
-            motion[rows], counts[rows] = guided_motion(disp, self.guides[rows], self.guide_ok[rows])
-        return motion, counts
+        """The velocities (displacement of a marker seen in both frames, 0 for one seen now only, kept
+        while unseen) and the unseen markers' predictions: they move with the mean motion of their
+        seen neighbours when at least ``MIN_GUIDES`` of them are seen, else with their own last
+        velocity, damped every frame.  A marker lost in a conflict coasts on its own velocity: its
+        neighbourhood holds the very track it ran into (two markers passing each other move apart,
+        not together).  Compiled: :func:`step_kernels.carry`."""
+        self.vel, self.coast_vel, self.pred, self.lost_in_conflict = sk.carry(
+            new_uv, old_uv, old_seen, status, self.vel, self.coast_vel, self.pred, self.lost_in_conflict, self.guides,
+            self.guide_ok, GUIDE_NEIGHBOURS, MIN_GUIDES, _CONFLICT, VELOCITY_DAMPING)
 
     def _seen(self) -> np.ndarray:
         return np.isfinite(self.uv).all(axis=1) & _SEEN[self.status]

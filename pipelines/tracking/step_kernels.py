@@ -1,7 +1,9 @@
 """Whole stages of one SSD tracking step, compiled (numba): the fast path (:func:`quick`) and the end of
-following (:func:`settle`), called by :mod:`pipelines.tracking.ssd_follow`.  They chain the per-marker
-kernels of :mod:`pipelines.tracking.kernels` in one call each: a step follows ~41 markers, the fast
-path settles most of them, and its cost had been mostly the Python between the kernels.
+following (:func:`settle`), called by :mod:`pipelines.tracking.ssd_follow`; the same-lip checks and
+predictions (:func:`lip_prediction`, :func:`carry`), called by :mod:`pipelines.tracking.ssd_run`.
+They chain the per-marker kernels of :mod:`pipelines.tracking.kernels` in one call each: a step
+follows ~41 markers, the fast path settles most of them, and its cost had been mostly the Python
+(small numpy operations) between the kernels.
 
 Positions in and out are frame px; ``img`` is the frame (:class:`~pipelines.tracking.patches.FrameView`).
 The thresholds are arguments, never module constants: numba's disk cache would keep a changed
@@ -13,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, refine, template_model
+from pipelines.tracking.kernels import appearance, guided_motion_of, refine, template_model
 
 #: :func:`settle`'s verdicts per marker.
 SETTLED, SLID, FADED = 0, 1, 2
@@ -152,3 +154,117 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
         if not ok[k]:
             verdict[k] = SLID
     return found, res, conf, verdict
+
+
+@njit(cache=True)
+def _finite(uv, k):
+    return np.isfinite(uv[k, 0]) and np.isfinite(uv[k, 1])
+
+
+@njit(cache=True)
+def jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_still):
+    """:func:`pipelines.tracking.ssd_run.jumped` of ``disp (K, 2)`` against ``motion (K, 2)`` with
+    the thresholds given (diameters; ``min_speed`` px): (K,) bool, False for NaN."""
+    k = disp.shape[0]
+    out = np.zeros(k, np.bool_)
+    for m in range(k):
+        du, dv = disp[m, 0] - motion[m, 0], disp[m, 1] - motion[m, 1]
+        speed = np.hypot(motion[m, 0], motion[m, 1])
+        moving = speed >= min_speed
+        ux, uy = (motion[m, 0] / speed, motion[m, 1] / speed) if moving else (0.0, 0.0)
+        size = np.hypot(du, dv)
+        across = abs(du * uy - dv * ux)
+        out[m] = ((size > max_deviation * diameter) or (moving and across > max_across * diameter)
+                  or (not moving and size > max_still * diameter))
+    return out
+
+
+@njit(cache=True)
+def _displacement(new_uv, old_uv, old_seen):
+    """(K, 2) this frame's displacement of the markers seen in both frames, NaN for the others."""
+    k = new_uv.shape[0]
+    disp = np.full((k, 2), np.nan)
+    for m in range(k):
+        if old_seen[m] and _finite(new_uv, m):
+            disp[m, 0], disp[m, 1] = new_uv[m, 0] - old_uv[m, 0], new_uv[m, 1] - old_uv[m, 1]
+    return disp
+
+
+@njit(cache=True)
+def lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed, n_guides,
+                   lost_in_conflict, on_a_lip, diameter, min_guides, conflict, lost, max_deviation, max_across,
+                   min_speed, max_still):
+    """:meth:`pipelines.tracking.ssd_run.Run._lip_prediction`: where each lip marker ``lip_rows`` should
+    be after this frame's motion of its seen same-lip guides (``order``, ``allowed``: the guide tables,
+    ``n_guides`` of them), (K, 2) px, ``guess`` elsewhere; a followed lip marker that :func:`jumped`
+    is made ``lost`` in ``new_uv``, ``status``, ``conf`` (in place), and the check runs once more
+    without it.  A marker with fewer than ``min_guides`` guides, lost in a conflict or in ``conflict``
+    now is not guided."""
+    k = new_uv.shape[0]
+    guided = np.zeros(k, np.bool_)
+    for _ in range(2):  # once more without the jumps: they must not guide the others
+        disp = _displacement(new_uv, old_uv, old_seen)
+        motion, counts = guided_motion_of(disp, order, allowed, lip_rows, n_guides)
+        off = jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_still)
+        any_jump = False
+        jump = np.zeros(k, np.bool_)
+        for m in range(k):
+            guided[m] = counts[m] >= min_guides and not lost_in_conflict[m] and status[m] != conflict
+            jump[m] = np.isfinite(disp[m, 0]) and guided[m] and on_a_lip[m] and off[m]
+            any_jump |= jump[m]
+        if not any_jump:
+            break
+        for m in range(k):
+            if jump[m]:
+                new_uv[m, 0] = new_uv[m, 1] = np.nan
+                status[m], conf[m] = lost, 0.0
+    out = guess.copy()
+    for m in range(k):
+        bu, bv = (old_uv[m, 0], old_uv[m, 1]) if old_seen[m] else (pred[m, 0], pred[m, 1])
+        if guided[m] and on_a_lip[m] and np.isfinite(bu) and np.isfinite(bv):
+            out[m, 0], out[m, 1] = bu + motion[m, 0], bv + motion[m, 1]
+    return out
+
+
+@njit(cache=True)
+def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_conflict, order, allowed, n_guides,
+          min_guides, conflict, damping):
+    """The end of a step (:meth:`pipelines.tracking.ssd_run.Run.step`): from the new positions
+    ``new_uv (K, 2)`` (NaN = unseen) and the previous ones (``old_uv``, seen ``old_seen``) with their
+    statuses ``status``, the velocities (a marker seen in both frames: its
+    displacement; seen now only: 0; unseen: kept), and the unseen markers' predictions: they move with
+    the mean motion of their seen guides when at least ``min_guides`` are seen, else with their own
+    velocity damped by ``damping`` (always so for a marker lost in a ``conflict``).  Returns vel,
+    coast_vel, pred (K, 2) and lost_in_conflict (K,)."""
+    k = new_uv.shape[0]
+    disp = _displacement(new_uv, old_uv, old_seen)
+    unseen = np.empty(k, np.int64)
+    n = 0
+    for m in range(k):
+        if not _finite(new_uv, m):
+            unseen[n] = m
+            n += 1
+    mean, counts = guided_motion_of(disp, order, allowed, unseen[:n], n_guides)
+    vel_out = np.empty((k, 2))
+    coast_out = np.empty((k, 2))
+    pred_out = np.empty((k, 2))
+    conflict_out = lost_in_conflict.copy()
+    for m in range(k):
+        seen_now = _finite(new_uv, m)
+        for a in range(2):
+            if seen_now and old_seen[m]:
+                vel_out[m, a] = disp[m, a]
+            elif seen_now:
+                vel_out[m, a] = 0.0
+            else:
+                vel_out[m, a] = vel[m, a]
+        if old_seen[m] and not seen_now:
+            conflict_out[m] = status[m] == conflict
+        guided = counts[m] >= min_guides and not conflict_out[m]
+        for a in range(2):
+            coast = coast_vel[m, a] * damping
+            motion = mean[m, a] if guided else coast
+            last = old_uv[m, a] if old_seen[m] else pred[m, a]
+            pred_out[m, a] = new_uv[m, a] if seen_now else last + motion
+            coast_out[m, a] = vel_out[m, a] if seen_now else coast
+    return vel_out, coast_out, pred_out, conflict_out
