@@ -269,6 +269,74 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
 
 
 @njit(cache=True)
+def ssd_surfaces(img, cx, cy, templates, search_half, weights):
+    """Eq. 1: the weighted SSD ``sum w (I - T)^2`` of each template ``templates (N, P, P)`` over the
+    integer offsets ``-search_half .. search_half`` around integer ``(cx, cy) (N,)`` in ``img``, whose
+    search block must lie inside it; weights ``w (P, P)``.  Summed directly in float64 (no expansion
+    into correlations, whose float32 terms cancel).  Returns (N, S, S), row = v offset."""
+    n, p = templates.shape[0], templates.shape[1]
+    half = p // 2
+    s = 2 * search_half + 1
+    r = half + search_half
+    out = np.zeros((n, s, s))
+    block = np.empty((2 * r + 1, 2 * r + 1))
+    for i in range(n):
+        for y in range(2 * r + 1):
+            for x in range(2 * r + 1):
+                block[y, x] = img[cy[i] - r + y, cx[i] - r + x]
+        for a in range(p):
+            for b in range(p):
+                wv = np.float64(weights[a, b])
+                tv = np.float64(templates[i, a, b])
+                for dv in range(s):
+                    acc = out[i, dv]
+                    row = block[dv + a, b:b + s]
+                    for du in range(s):
+                        d = row[du] - tv
+                        acc[du] += wv * d * d
+    return out
+
+
+@njit(cache=True)
+def prior_costs(surface, templates, weights, prior_px):
+    """:func:`pipelines.tracking.patches.motion_prior`: each SSD surface (N, S, S) divided by its
+    template's weighted energy about its weighted mean (at least 1e-6), plus ``(offset / prior_px)^2``."""
+    n, s, p = surface.shape[0], surface.shape[1], templates.shape[1]
+    c = s // 2
+    total = 0.0
+    for a in range(p):
+        for b in range(p):
+            total += weights[a, b]
+    out = np.empty_like(surface)
+    for i in range(n):
+        mean = 0.0
+        for a in range(p):
+            for b in range(p):
+                mean += weights[a, b] / total * templates[i, a, b]
+        energy = 0.0
+        for a in range(p):
+            for b in range(p):
+                t = templates[i, a, b] - mean
+                energy += t * t * weights[a, b]
+        energy = max(energy, 1e-6)
+        for dv in range(s):
+            for du in range(s):
+                out[i, dv, du] = surface[i, dv, du] / energy + ((du - c) ** 2 + (dv - c) ** 2) / prior_px**2
+    return out
+
+
+@njit(cache=True)
+def block_offsets(img, cx, cy, templates, search_half, weights, prior_weights, prior_px, use_prior, subpixel):
+    """The block search in one call: :func:`ssd_surfaces`, the choice of :func:`surface_minimum`
+    (among the local minima by :func:`prior_costs` under ``prior_weights`` when ``use_prior``).
+    Returns offset (N, 2) (du, dv) px from the centres."""
+    surface = ssd_surfaces(img, cx, cy, templates, search_half, weights)
+    cost = prior_costs(surface, templates, prior_weights, prior_px) if use_prior else np.zeros((1, 1, 1))
+    offset, _, _ = surface_minimum(surface, cost, use_prior, subpixel)
+    return offset
+
+
+@njit(cache=True)
 def surface_minimum(surface, cost, use_cost, subpixel):
     """Minimum of each surface (N, S, S): with ``use_cost``, the local minimum of ``surface``
     (``<=`` its 3 x 3 neighbours, edges replicated) of least ``cost`` (N, S, S); else the global
@@ -282,7 +350,11 @@ def surface_minimum(surface, cost, use_cost, subpixel):
     best = np.empty(n)
     at_edge = np.zeros(n, np.bool_)
     for i in range(n):
-        if not np.isfinite(surface[i]).all():
+        finite = True
+        for a in range(s):
+            for b in range(s):
+                finite &= np.isfinite(surface[i, a, b])
+        if not finite:
             offset[i, 0] = offset[i, 1] = best[i] = np.nan
             continue
         bv, bu, bc = -1, -1, np.inf

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-import cv2
 import numpy as np
 
 from pipelines.tracking import kernels as kn
@@ -73,46 +72,42 @@ def gaussian_weights(half: int, sigma_px: float) -> np.ndarray:
 def ssd_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, search_half: int,
                weights: np.ndarray | None) -> np.ndarray:
     """Eq. 1: the SSD surface of each template over integer offsets ``-search_half..search_half``
-    around integer ``centres_px (N, 2)``.  Returns (N, S, S), S = 2 * search_half + 1; row = v offset.
-    ``weights (P, P)`` weight each squared difference (None = the plain sum of eq. 1).
-
-    Weighted: ``sum w (I - T)^2 = sum w I^2 - 2 sum (w T) I + sum w T^2``, two cross-correlations."""
-    half = templates.shape[1] // 2
-    s = 2 * search_half + 1
-    r = half + search_half
-    out = np.empty((len(centres_px), s, s), np.float32)
-    cx = centres_px[:, 0].astype(int)
-    cy = centres_px[:, 1].astype(int)
-    img = view.img
-
-    def block(i: int) -> np.ndarray:  # the search block of marker i, float32 (the frame may be uint8)
-        return img[cy[i] - r:cy[i] + r + 1, cx[i] - r:cx[i] + r + 1].astype(np.float32)
-
-    if weights is None:
-        for i in range(len(out)):
-            out[i] = cv2.matchTemplate(block(i), templates[i], cv2.TM_SQDIFF)
-        return out
-    wt = (weights[None] * templates).astype(np.float32)
-    const = (wt * templates).sum(axis=(1, 2))
-    for i in range(len(out)):  # sum w I^2 - 2 sum (w T) I over the search block (+ sum w T^2 below)
-        win = block(i)
-        out[i] = cv2.matchTemplate(win * win, weights, cv2.TM_CCORR)
-        out[i] -= 2.0 * cv2.matchTemplate(win, wt[i], cv2.TM_CCORR)
-    out += const[:, None, None]
-    return out
+    around integer ``centres_px (N, 2)`` (the search blocks inside the frame).  Returns (N, S, S)
+    float64, S = 2 * search_half + 1; row = v offset.  ``weights (P, P)`` weight each squared
+    difference (None = the plain sum of eq. 1).  Compiled: :func:`kernels.ssd_surfaces`."""
+    cx, cy, templates, weights = _search_args(centres_px, templates, weights)
+    return kn.ssd_surfaces(view.img, cx, cy, templates, int(search_half), weights)
 
 
 def motion_prior(surface: np.ndarray, templates: np.ndarray, weights: np.ndarray, prior_px: float) -> np.ndarray:
     """A cost surface (N, S, S) for choosing the match: the SSD divided by each template's weighted energy
     about its mean (so ~0 = perfect, ~2 = unrelated), plus ``(offset / prior_px)^2``: of two similar
-    blobs the one nearer the prediction wins."""
-    s = surface.shape[1]
-    w = weights / weights.sum()
-    t = templates - (templates * w).sum(axis=(1, 2), keepdims=True)
-    energy = np.maximum((t * t * weights).sum(axis=(1, 2)), 1e-6)
-    d = np.arange(s) - s // 2
-    dist2 = (d[None, :] ** 2 + d[:, None] ** 2) / prior_px**2
-    return surface / energy[:, None, None] + dist2[None]
+    blobs the one nearer the prediction wins.  Compiled: :func:`kernels.prior_costs`."""
+    return kn.prior_costs(np.ascontiguousarray(surface, np.float64), np.ascontiguousarray(templates, np.float64),
+                          np.ascontiguousarray(weights, np.float64), float(prior_px))
+
+
+def block_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, search_half: int,
+                 weights: np.ndarray | None, prior_weights: np.ndarray | None = None, prior_px: float = 1.0,
+                 subpixel: bool = True) -> np.ndarray:
+    """Where each template matches best around its integer centre: :func:`ssd_search`, then
+    :func:`surface_minimum` (``subpixel``), choosing among the local minima by :func:`motion_prior`
+    under ``prior_weights`` and ``prior_px`` when ``prior_weights`` is given (else the global
+    minimum).  Returns the offsets (N, 2) (du, dv) px from the centres (NaN for a NaN template).
+    One compiled call: :func:`kernels.block_offsets`."""
+    cx, cy, templates, weights = _search_args(centres_px, templates, weights)
+    use = prior_weights is not None
+    pw = np.ascontiguousarray(prior_weights if use else weights, np.float64)
+    return kn.block_offsets(view.img, cx, cy, templates, int(search_half), weights, pw, float(prior_px), use,
+                            bool(subpixel))
+
+
+def _search_args(centres_px: np.ndarray, templates: np.ndarray, weights: np.ndarray | None):
+    """The compiled block search's arguments: integer centres, templates, weights (ones for None)."""
+    c = np.asarray(centres_px)
+    weights = np.ones(templates.shape[1:]) if weights is None else weights
+    return (c[:, 0].astype(np.int64), c[:, 1].astype(np.int64), np.ascontiguousarray(templates),
+            np.ascontiguousarray(weights, np.float64))
 
 
 def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None = None,
@@ -123,7 +118,7 @@ def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None
     cost (see :func:`motion_prior`): the choice always lands on a blob, not on a slope.
     ``subpixel`` fits a parabola through the minimum and its two neighbours along each axis.
     A surface holding NaN gives a NaN offset and value."""
-    surface = np.ascontiguousarray(surface, np.float32)
+    surface = np.ascontiguousarray(surface, np.float64)
     use = cost is not None
     c = np.ascontiguousarray(cost, np.float64) if use else np.zeros((1, 1, 1))
     return kn.surface_minimum(surface, c, use, bool(subpixel))

@@ -85,11 +85,9 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
             found[q[again.done]], res[q[again.done]] = again.uv_px[again.done], again.residual[again.done]
     s_ = np.flatnonzero(~done)
     if len(s_):  # eq. 1: block matching of the previous-frame template over the search block
-        surface = pt.ssd_search(view, centre[i[s_]], tmpl[s_], run.search_half, run.weights)
-        choose = None
-        if o["predict"]:
-            choose = pt.motion_prior(surface, tmpl[s_], run.fit_weights, run.search_half * TRACK_PRIOR_FRACTION)
-        offset, _, _ = pt.surface_minimum(surface, o["subpixel"], choose)
+        prior = run.fit_weights if o["predict"] else None  # of two similar blobs the nearer one
+        offset = pt.block_search(view, centre[i[s_]], tmpl[s_], run.search_half, run.weights, prior,
+                                 run.search_half * TRACK_PRIOR_FRACTION, o["subpixel"])
         found[s_] = centre[i[s_]] + offset
     if not o["subpixel"]:  # eq. 1 exactly: integer positions, residual for information only
         prev_model = pt.template_model(tmpl, run.fit_weights)

@@ -48,9 +48,8 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
     cand = np.flatnonzero(unseen & due & view.inside(centre, run.half + run.search_half))
     if len(cand) == 0:
         return
-    surface = pt.ssd_search(view, centre[cand], run.anchor_raw[cand], run.search_half, run.weights)
-    prior = pt.motion_prior(surface, run.anchor_raw[cand], run.fit_weights, REACQUIRE_PRIOR_PX)
-    offset, _, _ = pt.surface_minimum(surface, True, prior)
+    offset = pt.block_search(view, centre[cand], run.anchor_raw[cand], run.search_half, run.weights, run.fit_weights,
+                             REACQUIRE_PRIOR_PX)
     coarse = centre[cand] + offset
     ratio, ring = pt.marker_appearance(view, coarse, run.diameter)  # cheap screen before refining
     keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= run.ring_limit[cand])

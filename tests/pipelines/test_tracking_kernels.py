@@ -279,6 +279,43 @@ def ref_surface_minimum(surface, subpixel, cost):
     return np.stack([du - s // 2, dv - s // 2], axis=1), best, at_edge
 
 
+# --- block search ---------------------------------------------------------------------------------
+def test_ssd_search_is_eq1_summed_over_each_offset_weighted_or_plain(real):
+    (g0, g1), uv0, uv1 = real
+    frame = g1.astype(np.uint8)
+    templates = pt.FrameView(g0).sample(uv0[:6], 5)
+    centres = np.rint(uv1[:6])
+    for weights in (pt.gaussian_weights(5, 3.0), None):
+        got = pt.ssd_search(pt.FrameView(frame), centres, templates, 8, weights)
+        w = np.ones((11, 11)) if weights is None else weights.astype(np.float64)
+        for i, (cx, cy) in enumerate(centres.astype(int)):
+            for dv in range(17):
+                for du in range(17):
+                    win = frame[cy - 13 + dv:cy - 2 + dv, cx - 13 + du:cx - 2 + du].astype(np.float64)
+                    assert got[i, dv, du] == pytest.approx((w * (win - templates[i]) ** 2).sum(), rel=1e-12)
+    plain = cv2.matchTemplate(frame[int(centres[0, 1]) - 13:int(centres[0, 1]) + 14,
+                                    int(centres[0, 0]) - 13:int(centres[0, 0]) + 14].astype(np.float32),
+                              templates[0], cv2.TM_SQDIFF)
+    np.testing.assert_allclose(got[0], plain, rtol=1e-4)  # eq. 1 as OpenCV sums it, in float32
+
+
+def test_block_search_is_the_surface_minimum_chosen_by_the_motion_prior(real):
+    (g0, g1), uv0, uv1 = real
+    view, templates, centres = pt.FrameView(g1.astype(np.uint8)), pt.FrameView(g0).sample(uv0, 5), np.rint(uv1)
+    w = pt.gaussian_weights(5, 3.0)
+    surface = pt.ssd_search(view, centres, templates, 8, w)
+    for prior, sub in ((w, True), (None, False)):
+        cost = None if prior is None else pt.motion_prior(surface, templates, prior, 8.0)
+        want, _, _ = pt.surface_minimum(surface, sub, cost)
+        np.testing.assert_array_equal(pt.block_search(view, centres, templates, 8, w, prior, 8.0, sub), want)
+    t = templates - (templates * (w / w.sum())).sum(axis=(1, 2), keepdims=True)  # the documented prior
+    d = np.arange(17) - 8
+    want = surface / (t * t * w).sum(axis=(1, 2))[:, None, None] + ((d[None] ** 2 + d[:, None] ** 2) / 64.0)[None]
+    np.testing.assert_allclose(pt.motion_prior(surface, templates, w, 8.0), want, rtol=1e-5)
+    found = centres + pt.block_search(view, centres, templates, 8, w, w, 8.0)
+    assert np.median(np.hypot(*(found - uv1).T)) < 0.5  # the markers, found across frames 0 -> 6
+
+
 def test_surface_minimum_matches_numpy_with_and_without_the_cost():
     rng = np.random.default_rng(7)
     d = np.arange(-8, 9)
