@@ -152,7 +152,7 @@ def _grey_op(img: np.ndarray, pieces, op, combine) -> np.ndarray:
 def _robust_sigma(dark_u8: np.ndarray) -> float:
     """``1.4826 * median(|dark - median(dark)|)`` of a uint8 image, exactly as ``np.median`` gives it,
     from its 256-bin histogram (no sort of the pixels)."""
-    hist = np.bincount(dark_u8.ravel(), minlength=256).astype(np.int64)
+    hist = cv2.calcHist([dark_u8], [0], None, [256], [0, 256]).ravel().astype(np.int64)
     med = _hist_median(np.arange(256.0), hist)
     dev = np.abs(np.arange(256.0) - med)
     order = np.argsort(dev, kind="stable")
@@ -205,13 +205,8 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     dark_u8 = _darkness_u8(gray[py0:py1, px0:px1], max_diameter_px)
     thr = max(min_contrast, NOISE_SIGMAS * _robust_sigma(dark_u8[y0 - py0:y0 - py0 + rh, x0 - px0:x0 - px0 + rw]))
     dark = dark_u8.astype(np.float32)
-    smooth = cv2.GaussianBlur(dark, (0, 0), 0.8)
-    peaks = (smooth >= cv2.dilate(smooth, _disc(max(min_diameter_px, 3.0)))) & (dark > thr)
-    peaks[:y0 - py0] = peaks[y0 - py0 + rh:] = False
-    peaks[:, :x0 - px0] = peaks[:, x0 - px0 + rw:] = False
-    ys, xs = np.nonzero(peaks)
-    if near_px is not None:
-        ys, xs = _near(ys, xs, np.asarray(near_px, float).reshape(-1, 2) - [px0, py0], near_radius_px)
+    near = None if near_px is None else np.asarray(near_px, float).reshape(-1, 2) - [px0, py0]
+    ys, xs = _peaks(dark, thr, max(min_diameter_px, 3.0), (x0 - px0, y0 - py0, rw, rh), near, near_radius_px)
     if len(ys) == 0:
         return Detections.empty()
     padded = cv2.copyMakeBorder(dark, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0)
@@ -257,6 +252,44 @@ def detect_around(gray: np.ndarray, points_px: np.ndarray, margin_px: float,
     near = pts if np.isfinite(near_radius_px) else None
     return detect_markers(gray, roi=(lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]), consensus=False,
                           near_px=near, near_radius_px=near_radius_px).uv_px
+
+
+#: How far the peak test's result depends on the darkness around a pixel, px: the smoothing's 7-tap
+#: kernel (sigma 0.8 on float32, OpenCV's size rule) reaches 3 px, the 3 px disc of the local-maximum
+#: test 1 px more; one px spare.
+_PEAK_REACH_PX = 5
+
+
+def _peaks(dark: np.ndarray, thr: float, peak_disc_px: float, roi: tuple[int, int, int, int],
+           near: np.ndarray | None, near_radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """The candidates ``(ys, xs) (N,)`` in ``dark (H, W)`` float32: local maxima of the lightly smoothed
+    darkness (over a disc of ``peak_disc_px``) above ``thr``, inside ``roi = (x, y, w, h)``, and
+    within ``near_radius_px`` of a point of ``near (P, 2)`` when given (NaN rows ignored).  With
+    points only the part of ``dark`` the points' neighbourhoods can depend on is smoothed and
+    tested (``_PEAK_REACH_PX`` beyond the radius): the same peaks there as a test of the whole."""
+    oy = ox = 0
+    if near is not None:
+        pts = near[np.isfinite(near).all(axis=1)]
+        if len(pts) == 0:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        if np.isfinite(near_radius_px):
+            reach = near_radius_px + _PEAK_REACH_PX
+            h, w = dark.shape
+            ox, oy = (int(max(np.floor(v - reach), 0)) for v in pts.min(axis=0))
+            x1, y1 = (int(min(np.ceil(v + reach) + 1, n)) for v, n in zip(pts.max(axis=0), (w, h)))
+            if ox >= x1 or oy >= y1:
+                return np.zeros(0, np.intp), np.zeros(0, np.intp)
+            dark = dark[oy:y1, ox:x1]
+    smooth = cv2.GaussianBlur(dark, (0, 0), 0.8)
+    peaks = (smooth >= cv2.dilate(smooth, _disc(peak_disc_px))) & (dark > thr)
+    x, y, rw, rh = roi[0] - ox, roi[1] - oy, roi[2], roi[3]
+    peaks[:max(y, 0)] = peaks[max(y + rh, 0):] = False
+    peaks[:, :max(x, 0)] = peaks[:, max(x + rw, 0):] = False
+    ys, xs = np.nonzero(peaks)
+    ys, xs = ys + oy, xs + ox
+    if near is not None:
+        ys, xs = _near(ys, xs, near, near_radius_px)
+    return ys, xs
 
 
 def _near(ys: np.ndarray, xs: np.ndarray, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
