@@ -28,6 +28,8 @@ from pipelines.tracking.ssd_params import (
 #: :func:`pipelines.tracking.step_kernels.settle`'s verdicts (SETTLED, SLID, FADED) as statuses.
 _VERDICT_STATUS = np.zeros(3, np.uint8)
 _VERDICT_STATUS[[sk.SETTLED, sk.SLID, sk.FADED]] = TrackStatus.TRACKED, TrackStatus.LOST, TrackStatus.OCCLUDED
+#: Status codes as plain integers (numpy compares them several times faster than the enum's members).
+_TRACKED, _LOST = int(TrackStatus.TRACKED), int(TrackStatus.LOST)
 
 
 @dataclass
@@ -59,42 +61,30 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     confidence (A,), identity cost (A,)."""
     o = run.o
     n = len(act)
-    status = np.full(n, TrackStatus.TRACKED, np.uint8)
-    centre = np.rint(guess)
-    inside = view.inside(centre, run.half + run.search_half)
+    status = np.full(n, _LOST, np.uint8)  # where the search block would leave the frame
     uv = np.full((n, 2), np.nan)
     conf = np.zeros(n)
     cost = np.full(n, np.inf)
-    status[~inside] = TrackStatus.LOST
-    i = np.flatnonzero(inside)
+    fast = o["subpixel"] and o["predict"] and o["drift_control"]  # the anchor aligns at the prediction
+    if quick is None:
+        quick = QuickMatch(np.zeros(n, bool), np.zeros((n, 2)), np.zeros(n))
+    a = run.anchor
+    weights = np.ascontiguousarray(np.ones(run.fit_weights.shape) if run.weights is None else run.weights, np.float64)
+    prior = np.ascontiguousarray(run.fit_weights, np.float64)  # with predict: of two similar blobs the nearer
+    i, found, res, done, tmpl = sk.locate(
+        view.img, view.width, view.height, np.ascontiguousarray(guess, np.float64), np.asarray(act, np.int64),
+        run.prev_templates, quick.done, quick.uv_px, quick.residual, fast, a.t0, a.grad_w, a.hinv, a.std,
+        pt.unit_weights(run.fit_weights), run.half, run.search_half, weights, prior,
+        float(run.search_half * TRACK_PRIOR_FRACTION), bool(o["predict"]), bool(o["subpixel"]), QUICK_MAX_SHIFT_PX,
+        QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
     if len(i) == 0:
         return uv, status, conf, cost
-    tmpl = run.prev_templates[act[i]]
-    found = np.empty((len(i), 2))
-    res = np.zeros(len(i))
-    done = np.zeros(len(i), bool)  # settled by the fast path
-    if o["subpixel"] and o["predict"] and o["drift_control"]:
-        # fast path: the anchor template aligns right at the prediction (no search, no drift)
-        if quick is not None:
-            done = quick.done[i].copy()
-            found[done], res[done] = quick.uv_px[i[done]], quick.residual[i[done]]
-        q = np.flatnonzero(~done)
-        if len(q):
-            again = quick_match(run, view, guess[i[q]], act[i[q]])
-            done[q] = again.done
-            found[q[again.done]], res[q[again.done]] = again.uv_px[again.done], again.residual[again.done]
-    s_ = np.flatnonzero(~done)
-    if len(s_):  # eq. 1: block matching of the previous-frame template over the search block
-        prior = run.fit_weights if o["predict"] else None  # of two similar blobs the nearer one
-        offset = pt.block_search(view, centre[i[s_]], tmpl[s_], run.search_half, run.weights, prior,
-                                 run.search_half * TRACK_PRIOR_FRACTION, o["subpixel"])
-        found[s_] = centre[i[s_]] + offset
     if not o["subpixel"]:  # eq. 1 exactly: integer positions, residual for information only
         prev_model = pt.template_model(tmpl, run.fit_weights)
         res = pt.normalized_residual(view.sample(found, run.half), prev_model.t0, run.fit_weights)
-        uv[i], conf[i], cost[i] = found, np.clip(1.0 - res / MAX_RESIDUAL, 0.0, 1.0), res
-        status[i[~view.inside(found, run.half)]] = TrackStatus.LOST
-        uv[status == TrackStatus.LOST] = np.nan
+        uv[i], conf[i], cost[i], status[i] = found, np.clip(1.0 - res / MAX_RESIDUAL, 0.0, 1.0), res, _TRACKED
+        status[i[~view.inside(found, run.half)]] = _LOST
+        uv[status == _LOST] = np.nan
         return uv, status, conf, cost
     # sub-pixel refinement (against the anchor, else the previous-frame template), confidence, verdict
     rows, model = act[i], run.anchor
@@ -106,7 +96,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
         DRIFT_AGREE_PX, MAX_RESIDUAL, FALLBACK_CONFIDENCE, MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO,
         pt.REFINE_TOL_PX)
     st = _VERDICT_STATUS[verdict]
-    good = st == TrackStatus.TRACKED
+    good = st == _TRACKED
     uv[i[good]], conf[i[good]], cost[i[good]] = found[good], c[good], res[good]
     status[i] = st
     return uv, status, conf, cost

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, guided_motion_of, refine, template_model
+from pipelines.tracking.kernels import appearance, block_offsets, guided_motion_of, refine, template_model
 
 #: :func:`settle`'s verdicts per marker.
 SETTLED, SLID, FADED = 0, 1, 2
@@ -88,6 +88,66 @@ def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, rea
             done[k] = True
             uv[k, 0], uv[k, 1], res[k] = pos[j, 0], pos[j, 1], rr[j]
     return done, uv, res
+
+
+@njit(cache=True)
+def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res, fast, a_t0, a_grad_w, a_hinv,
+           a_std, w, half, search_half, weights, prior_weights, prior_px, use_prior, subpixel, max_shift,
+           max_residual, tol):
+    """The search part of following N markers (:func:`pipelines.tracking.ssd_follow.follow`), predicted at
+    ``guess (N, 2)`` frame px, rows ``rows (N,)`` of the run: the ones whose search block (the window
+    of ``half + search_half`` px around the rounded guess) lies in the ``width x height`` frame are
+    located; the others are left to the caller (LOST).  With ``fast`` the fast path's outcome
+    ``q_done, q_uv, q_res (N, ...)`` is kept where it settled and the fast path (:func:`quick`,
+    ``max_shift``, ``max_residual``) is tried again at ``guess`` for the rest; what is still unsettled
+    is block-matched (:func:`~pipelines.tracking.kernels.block_offsets` of the previous-frame
+    templates ``prev_templates[rows]``, ``weights``, the prior under ``prior_weights`` when
+    ``use_prior``, ``subpixel``).  Returns ``inside (M,)`` (indices into the N), ``found (M, 2)``
+    frame px, ``res (M,)`` (the fast path's residual, 0 for a block match), ``done (M,)`` (settled by
+    the fast path) and the M previous-frame templates (M, P, P)."""
+    n = guess.shape[0]
+    reach = half + search_half
+    centre = np.empty((n, 2))
+    take = np.empty(n, np.int64)
+    m = 0
+    for k in range(n):
+        centre[k, 0], centre[k, 1] = np.rint(guess[k, 0]), np.rint(guess[k, 1])
+        if _window_inside(centre[k, 0], centre[k, 1], reach, width, height):
+            take[m] = k
+            m += 1
+    inside = take[:m]
+    tmpl = prev_templates[rows[inside]]
+    found = np.empty((m, 2))
+    res = np.zeros(m)
+    done = np.zeros(m, np.bool_)
+    if fast:
+        for j in range(m):
+            k = inside[j]
+            if q_done[k]:
+                done[j] = True
+                found[j, 0], found[j, 1], res[j] = q_uv[k, 0], q_uv[k, 1], q_res[k]
+        again = np.flatnonzero(~done)
+        if again.size:
+            d2, uv2, res2 = quick(img, width, height, guess[inside[again]], rows[inside[again]], a_t0, a_grad_w, a_hinv,
+                                  a_std, w, reach, max_shift, max_residual, tol)
+            for jj in range(again.size):
+                if d2[jj]:
+                    j = again[jj]
+                    done[j] = True
+                    found[j, 0], found[j, 1], res[j] = uv2[jj, 0], uv2[jj, 1], res2[jj]
+    search = np.flatnonzero(~done)
+    if search.size:  # eq. 1: block matching of the previous-frame template over the search block
+        cx = np.empty(search.size, np.int64)
+        cy = np.empty(search.size, np.int64)
+        for jj in range(search.size):
+            cx[jj], cy[jj] = int(centre[inside[search[jj]], 0]), int(centre[inside[search[jj]], 1])
+        offset = block_offsets(img, cx, cy, tmpl[search], search_half, weights, prior_weights, prior_px, use_prior,
+                               subpixel)
+        for jj in range(search.size):
+            j = search[jj]
+            found[j, 0] = centre[inside[j], 0] + offset[jj, 0]
+            found[j, 1] = centre[inside[j], 1] + offset[jj, 1]
+    return inside, found, res, done, tmpl
 
 
 @njit(cache=True)
