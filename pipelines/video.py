@@ -41,9 +41,11 @@ def _require_file(path: Path) -> None:
         raise InputError(f"video {path} is missing: record it again or remove the folder")
 
 
-def _open(path: Path) -> cv2.VideoCapture:
+def _open(path: Path, decoder_threads: int | None = None) -> cv2.VideoCapture:
+    """An open capture of ``path``; ``decoder_threads`` for the decoder (None: OpenCV's choice)."""
     _require_file(path)
-    cap = cv2.VideoCapture(str(path))
+    params = [] if decoder_threads is None else [cv2.CAP_PROP_N_THREADS, int(decoder_threads)]
+    cap = cv2.VideoCapture(str(path), cv2.CAP_ANY, params)
     if not cap.isOpened():
         raise InputError(f"video {path} cannot be opened (not a video, or damaged): re-export it as MP4")
     return cap
@@ -104,13 +106,15 @@ def _probe_open(path: Path, cap: cv2.VideoCapture) -> tuple[VideoInfo, np.ndarra
     return VideoInfo(path, frames, fps, (w, h)), first
 
 
-def stream_video(path: str | Path, gray: bool = True) -> tuple[VideoInfo, Iterator[np.ndarray]]:
+def stream_video(path: str | Path, gray: bool = True,
+                 decoder_threads: int | None = None) -> tuple[VideoInfo, Iterator[np.ndarray]]:
     """:func:`probe_video` and :func:`iter_frames` from frame 0 with one open: the probe is checked and
     remembered now (InputError as :func:`probe_video`), the frames follow as the iterator is read (its
-    capture is released when it ends or is closed)."""
+    capture is released when it ends or is closed).  ``decoder_threads``: the decoder's threads (None:
+    OpenCV's choice, which on this machine decodes with both cores)."""
     path = Path(path)
     key = _version(path)
-    cap = _open(path)
+    cap = _open(path, decoder_threads)
     try:
         info, first = _probe_open(path, cap)
     except BaseException:
@@ -120,10 +124,12 @@ def stream_video(path: str | Path, gray: bool = True) -> tuple[VideoInfo, Iterat
     return info, _read(cap, gray, first)
 
 
-def iter_frames(path: str | Path, gray: bool = True, start: int = 0) -> Iterator[np.ndarray]:
+def iter_frames(path: str | Path, gray: bool = True, start: int = 0,
+                decoder_threads: int | None = None) -> Iterator[np.ndarray]:
     """Yield the frames of a video in order from ``start``: (H, W) uint8 when
-    ``gray`` else (H, W, 3) BGR uint8.  Streams: one frame in memory at a time."""
-    cap = _open(Path(path))
+    ``gray`` else (H, W, 3) BGR uint8.  Streams: one frame in memory at a time.  ``decoder_threads``:
+    as :func:`stream_video`."""
+    cap = _open(Path(path), decoder_threads)
     if start:
         cap.set(cv2.CAP_PROP_POS_FRAMES, start)
     yield from _read(cap, gray)

@@ -25,6 +25,11 @@ from pipelines.working_scale import WorkingScale
 
 #: Frames decoded per seek when tracking backward (memory: this many frames at once, not the video).
 BACKWARD_CHUNK_FRAMES = 32
+#: Decoder threads of a forward run, which decodes in its own thread beside the tracking steps
+#: (:func:`stream_frames`): one, so that decoding keeps to the core the steps leave.  OpenCV's default
+#: (one per core) raced the steps for theirs: sample capture, the two in turn twice, 469-506 frames/s
+#: with the default against 553-586 with one thread, CPU 3.1-3.3 against 2.8-3.0 ms a frame.
+FORWARD_DECODER_THREADS = 1
 
 
 class TrackStatus(IntEnum):
@@ -172,7 +177,7 @@ def open_forward(video_path: str | Path, start_frame: int, direction: int) -> It
     (:func:`pipelines.video.stream_video`: :func:`check_request` then finds the probe remembered), for
     :func:`stream_frames`; None for any other run.  Call it before :func:`check_request`."""
     if start_frame == 0 and direction == 1:
-        return stream_video(video_path)[1]
+        return stream_video(video_path, decoder_threads=FORWARD_DECODER_THREADS)[1]
     return None
 
 
@@ -186,7 +191,9 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
-        reader = iter_frames(video_path, start=idx[0]) if source is None else source
+        if source is None:
+            source = iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS)
+        reader = source
         ahead = read_ahead(_shrunk(reader, len(idx), shrink))
         try:
             for i, gray in enumerate(ahead):

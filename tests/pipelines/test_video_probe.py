@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import os
 
+import cv2
 import numpy as np
 import pytest
 
 import pipelines.video as video
 from db.errors import InputError
+from pipelines.tracking.base import FORWARD_DECODER_THREADS
 from pipelines.video import clear_probe_cache, iter_frames, probe_video, stream_video
 from tests.pipelines.blobvideo import wandering_scene, write_blob_video
 
@@ -21,13 +23,14 @@ def clip(path, frames: int):
 
 @pytest.fixture
 def opens(monkeypatch):
-    """Counts the files pipelines/video.py really opens."""
-    count = {"n": 0}
+    """Counts the files pipelines/video.py really opens, and the decoder threads each open asked for."""
+    count = {"n": 0, "threads": []}
     real = video._open
 
-    def counting(path):
+    def counting(path, decoder_threads=None):
         count["n"] += 1
-        return real(path)
+        count["threads"].append(decoder_threads)
+        return real(path, decoder_threads)
 
     monkeypatch.setattr(video, "_open", counting)
     clear_probe_cache()
@@ -104,6 +107,20 @@ def test_a_forward_tracking_run_of_a_new_video_opens_it_once(tmp_path, opens):
         track = tracker.track(path, scene.uv_px[0])
         assert opens["n"] == n
         assert np.nanmax(np.abs(track.uv_px - scene.uv_px)) < 1.0
+    assert opens["threads"] == [FORWARD_DECODER_THREADS] * 2  # decoding beside the steps keeps to one core
     clear_probe_cache()
     SSDTracker().track(path, scene.uv_px[9], start_frame=9, direction=-1)
     assert opens["n"] == 4  # backward: the probe, then a chunk from frame 0 (BACKWARD_CHUNK_FRAMES > 10)
+    assert opens["threads"][2:] == [None, None]  # decoded in the steps' thread: OpenCV's choice
+    SSDTracker().track(path, scene.uv_px[3], start_frame=3)  # forward from a later frame: its own open
+    assert opens["threads"][4:] == [FORWARD_DECODER_THREADS]
+
+
+def test_the_decoder_runs_on_the_threads_asked_for(tmp_path):
+    path = clip(tmp_path / "a.mp4", 8)
+    for threads in (1, 2):
+        cap = video._open(path, threads)
+        try:
+            assert cap.get(cv2.CAP_PROP_N_THREADS) == threads
+        finally:
+            cap.release()
