@@ -9,7 +9,9 @@ For every tracker (SSD paper mode = eq. 1, SSD production, OpenCV LK): the 2D er
 are counted as "not reported" separately, never as zero error), identity swaps (a reported position
 closer to another marker's truth than to its own, by more than a px), and throughput (frames/s
 including decoding), with its ratio to decode-only throughput on the same video (the issue's target:
-at least 0.5).  Start positions are the truth at the first frame, so only tracking is measured.
+at least 0.5), decoding timed right before every tracking run of a video (best of ``REPEATS`` each):
+on a shared machine the load drifts between minutes, and a peer timed once up front moved the ratio
+by a tenth.  Start positions are the truth at the first frame, so only tracking is measured.
 On a capture folder SSD production runs twice: without guide groups, and with the lip guide groups
 the build passes (:func:`pipelines.tracking.guides.lip_guide_groups` of the layout's marker names, as
 ``pipelines.take_steps.track_take`` does), so the second row measures what the build runs.  The load
@@ -97,36 +99,39 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[st
     (None: no guide groups, the rows that want them are skipped); ``work_height_px``: the trackers'
     working height (None = as recorded)."""
     groups = None if marker_names is None else lip_guide_groups(marker_names)
-    dec = [decode_fps(p) for p, _, _ in videos]
     frames = [len(t) for _, t, _ in videos]
     print(f"{len(videos)} video(s), {sum(frames)} frames; decode only: "
-          f"{sum(frames) / sum(f / d for f, d in zip(frames, dec)):.0f} frames/s")
+          f"{sum(frames) / sum(f / decode_fps(p) for f, (p, _, _) in zip(frames, videos)):.0f} frames/s")
     print(f"{'tracker':22s} {'median px':>9s} {'p95 px':>8s} {'reported':>8s} {'swaps':>6s} "
-          f"{'frames/s':>9s} {'vs decode':>9s} {'load':>5s}")
+          f"{'frames/s':>9s} {'decode':>7s} {'vs decode':>9s} {'load':>5s}")
     for name, (make, guided) in TRACKERS.items():
         if guided and groups is None:
             continue
         tracker = make()
-        seconds, res = 0.0, []
+        seconds, decoding, res = 0.0, 0.0, []
         for path, truth, visible in videos:
             start = np.where(visible[0, :, None], truth[0], np.nan)
-            best = np.inf
-            for _ in range(REPEATS):
+            best, best_decode = np.inf, np.inf
+            for _ in range(REPEATS):  # the peer timed beside each run: the machine's load drifts
+                t0 = time.perf_counter()
+                sum(1 for _ in iter_frames(path))
+                best_decode = min(best_decode, time.perf_counter() - t0)
                 clear_probe_cache()  # honest: the video is probed in every timed run
                 t0 = time.perf_counter()
                 track = tracker.track(path, start, guide_groups=groups if guided else None,
                                       work_height_px=work_height_px)
                 best = min(best, time.perf_counter() - t0)
             seconds += best
+            decoding += best_decode
             n = min(len(track.uv_px), len(truth))
             res.append(score(track.uv_px[:n], truth[:n], visible[:n] & np.isfinite(start[:, 0])[None]))
         med = np.nanmedian([r["median"] for r in res])
         p95 = np.nanmedian([r["p95"] for r in res])
         rep = np.mean([r["reported"] for r in res])
         swaps = sum(r["swaps"] for r in res)
-        fps = sum(frames) / seconds
-        ratio = fps / (sum(frames) / sum(f / d for f, d in zip(frames, dec)))
-        print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {ratio:9.2f} {load_average():>5s}")
+        fps, dec_fps = sum(frames) / seconds, sum(frames) / decoding
+        print(f"{name:22s} {med:9.3f} {p95:8.3f} {rep:8.1%} {swaps:6d} {fps:9.0f} {dec_fps:7.0f} {fps / dec_fps:9.2f} "
+              f"{load_average():>5s}")
 
 
 def step_cost(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[str]) -> None:
