@@ -54,12 +54,12 @@ REDETECT_EVERY_FRAME_FOR = 4
 REDETECT_EVERY = 2
 #: Fast path: a marker whose anchor template aligns at the prediction within QUICK_MAX_SHIFT_PX and
 #: with a residual of at most QUICK_MAX_RESIDUAL skips the block search (most markers, most frames).
-#: Ours: where the fast path's residual was 0.3-0.5 the block search and its refinement against the
-#: same anchor landed within 0.016 px of the fast path's position (95th percentile, sample capture,
-#: 4 200 marker-frames), at the same truth error; from 0.6 on they part (median 0.2 px).  0.5 (was
-#: 0.3) leaves the flow and the block search 5 markers a step instead of 8.5.
+#: Ours.  0.4 and 0.5 skip the flow and the block search for a third more markers (11 % less CPU a
+#: step) and land within 0.016 px of the block path where both settle, but left the 13 benchmark
+#: captures' NaN at 5.81 / 5.83 % summed against 5.54: the block path is what notices a track that
+#: slid (its previous-frame match disagrees with the anchor's).
 QUICK_MAX_SHIFT_PX = 2.0
-QUICK_MAX_RESIDUAL = 0.5
+QUICK_MAX_RESIDUAL = 0.3
 #: Drift control keeps the anchor alignment when it lands within this of the previous-template one (px).
 DRIFT_AGREE_PX = 0.75
 #: Confidence factor for a match that drift control could not confirm.
