@@ -6,9 +6,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipelines.tracking import SSDTracker
+from pipelines.tracking import SSDTracker, kernels
 from pipelines.tracking import patches as pt
-from pipelines.tracking.guides import guide_order, guided_motion
+from pipelines.tracking.guides import GUIDE_NEIGHBOURS, guide_order, guided_motion
 from pipelines.tracking.ssd_params import FLOW_LEVELS, FLOW_WIN_PX
 from pipelines.tracking.ssd_run import Run
 
@@ -93,6 +93,11 @@ def test_guided_motion_of_some_rows_equals_those_rows_of_the_whole_table():
     m_rows, c_rows = guided_motion(disp, order[rows], ok[rows])
     np.testing.assert_array_equal(m_rows, motion[rows])
     np.testing.assert_array_equal(c_rows, counts[rows])
+    m_of, c_of = kernels.guided_motion_of(disp, order, ok, rows, GUIDE_NEIGHBOURS)  # the tables read in place
+    np.testing.assert_array_equal(m_of[rows], motion[rows])
+    np.testing.assert_array_equal(c_of[rows], counts[rows])
+    others = np.setdiff1d(np.arange(12), rows)
+    assert not m_of[others].any() and not c_of[others].any()
 
 
 def test_flow_prediction_on_the_cropped_frames_matches_full_frame_lucas_kanade():
