@@ -20,8 +20,8 @@ REFINE_TOL_PX = 0.01
 class FrameView:
     """One gray frame as the patch operations see it: ``img`` is the frame itself (no copy, any real
     dtype; the compiled kernels read it as float64, so a uint8 frame gives exactly what a float32 copy
-    of it would).  Samples beyond the frame repeat its edge pixels
-    (OpenCV ``BORDER_REPLICATE``): the kernels clamp their taps to the frame.
+    of it would).  Samples beyond the frame repeat its edge pixels (OpenCV ``BORDER_REPLICATE``): the
+    kernels clamp their taps to the frame.
 
     ``inside(uv, radius)`` tells which positions keep a window of ``radius`` inside the frame."""
 
@@ -102,12 +102,17 @@ def block_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray,
                             bool(subpixel))
 
 
+def search_weights(weights: np.ndarray | None, half: int) -> np.ndarray:
+    """The SSD's per-pixel weights as the compiled search takes them: (P, P) float64, ones for None
+    (the plain sum of eq. 1)."""
+    return np.ascontiguousarray(np.ones((2 * half + 1,) * 2) if weights is None else weights, np.float64)
+
+
 def _search_args(centres_px: np.ndarray, templates: np.ndarray, weights: np.ndarray | None):
-    """The compiled block search's arguments: integer centres, templates, weights (ones for None)."""
+    """The compiled block search's arguments: integer centres, templates, :func:`search_weights`."""
     c = np.asarray(centres_px)
-    weights = np.ones(templates.shape[1:]) if weights is None else weights
     return (c[:, 0].astype(np.int64), c[:, 1].astype(np.int64), np.ascontiguousarray(templates),
-            np.ascontiguousarray(weights, np.float64))
+            search_weights(weights, templates.shape[1] // 2))
 
 
 def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None = None,

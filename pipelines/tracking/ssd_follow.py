@@ -69,7 +69,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     if quick is None:
         quick = QuickMatch(np.zeros(n, bool), np.zeros((n, 2)), np.zeros(n))
     a = run.anchor
-    weights = np.ascontiguousarray(np.ones(run.fit_weights.shape) if run.weights is None else run.weights, np.float64)
+    weights = pt.search_weights(run.weights, run.half)
     prior = np.ascontiguousarray(run.fit_weights, np.float64)  # with predict: of two similar blobs the nearer
     i, found, res, done, tmpl = sk.locate(
         view.img, view.width, view.height, np.ascontiguousarray(guess, np.float64), np.asarray(act, np.int64),
