@@ -49,7 +49,7 @@ def quick_match(run, view: pt.FrameView, guess_px: np.ndarray, act: np.ndarray) 
     a = run.anchor
     done, uv, res = sk.quick(view.img, view.width, view.height,
                              np.ascontiguousarray(guess_px, np.float64), np.asarray(act, np.int64), a.t0, a.grad_w,
-                             a.hinv, a.std, pt.unit_weights(run.fit_weights), run.half + run.search_half,
+                             a.hinv, a.std, run.unit_fit_weights, run.half + run.search_half,
                              QUICK_MAX_SHIFT_PX, QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
     return QuickMatch(done, uv, res)
 
@@ -69,12 +69,10 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     if quick is None:
         quick = QuickMatch(np.zeros(n, bool), np.zeros((n, 2)), np.zeros(n))
     a = run.anchor
-    weights = pt.search_weights(run.weights, run.half)
-    prior = np.ascontiguousarray(run.fit_weights, np.float64)  # with predict: of two similar blobs the nearer
-    i, found, res, done, tmpl = sk.locate(
+    i, found, res, done, tmpl = sk.locate(  # with predict, the prior: of two similar blobs the nearer
         view.img, view.width, view.height, np.ascontiguousarray(guess, np.float64), np.asarray(act, np.int64),
         run.prev_templates, quick.done, quick.uv_px, quick.residual, fast, a.t0, a.grad_w, a.hinv, a.std,
-        pt.unit_weights(run.fit_weights), run.half, run.search_half, weights, prior,
+        run.unit_fit_weights, run.half, run.search_half, run.search_weights, run.prior_weights,
         float(run.search_half * TRACK_PRIOR_FRACTION), bool(o["predict"]), bool(o["subpixel"]), QUICK_MAX_SHIFT_PX,
         QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
     if len(i) == 0:
@@ -91,7 +89,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
     found, res, c, verdict = sk.settle(
         view.img, view.width, view.height, found, res, done, rows, model.t0, model.grad_w,
-        model.hinv, model.std, np.ascontiguousarray(tmpl), pt.unit_weights(run.fit_weights), run.half, app_half,
+        model.hinv, model.std, np.ascontiguousarray(tmpl), run.unit_fit_weights, run.half, app_half,
         centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit, o["drift_control"], o["occlusion"],
         DRIFT_AGREE_PX, MAX_RESIDUAL, FALLBACK_CONFIDENCE, MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO,
         pt.REFINE_TOL_PX)

@@ -118,6 +118,10 @@ class Run:
         sigma = max(WEIGHT_SIGMA_FRACTION * self.diameter, MIN_WEIGHT_SIGMA_PX)
         self.weights = pt.gaussian_weights(self.half, sigma) if self.o["subpixel"] else None
         self.fit_weights = pt.gaussian_weights(self.half, sigma)
+        # the same tables as the compiled stages take them, made once a run, not once a step
+        self.unit_fit_weights = pt.unit_weights(self.fit_weights)
+        self.search_weights = pt.search_weights(self.weights, self.half)
+        self.prior_weights = np.ascontiguousarray(self.fit_weights, np.float64)
         uv_safe = np.where(s[:, None], self.uv, 0.0)
         self.prev_templates = view.sample(uv_safe, self.half)
         self.anchor_raw = self.prev_templates.copy()
