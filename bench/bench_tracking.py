@@ -64,13 +64,16 @@ REPEATS = 3
 STEP_REPEATS = 7
 
 
+def decode_seconds(path: Path) -> tuple[int, float]:
+    """Frames of ``path`` and the seconds decoding them all takes (once)."""
+    t0 = time.perf_counter()
+    n = sum(1 for _ in iter_frames(path))
+    return n, time.perf_counter() - t0
+
+
 def decode_fps(path: Path, repeats: int = REPEATS) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        n = sum(1 for _ in iter_frames(path))
-        best = min(best, time.perf_counter() - t0)
-    return n / best
+    runs = [decode_seconds(path) for _ in range(repeats)]
+    return runs[0][0] / min(t for _, t in runs)
 
 
 def score(uv: np.ndarray, truth: np.ndarray, visible: np.ndarray) -> dict[str, float]:
@@ -113,9 +116,7 @@ def run(videos: list[tuple[Path, np.ndarray, np.ndarray]], marker_names: list[st
             start = np.where(visible[0, :, None], truth[0], np.nan)
             best, best_decode = np.inf, np.inf
             for _ in range(REPEATS):  # the peer timed beside each run: the machine's load drifts
-                t0 = time.perf_counter()
-                sum(1 for _ in iter_frames(path))
-                best_decode = min(best_decode, time.perf_counter() - t0)
+                best_decode = min(best_decode, decode_seconds(path)[1])
                 clear_probe_cache()  # honest: the video is probed in every timed run
                 t0 = time.perf_counter()
                 track = tracker.track(path, start, guide_groups=groups if guided else None,

@@ -193,8 +193,7 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     if frames.direction > 0:
         if source is None:
             source = iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS)
-        reader = source
-        ahead = read_ahead(_shrunk(reader, len(idx), shrink))
+        ahead = read_ahead(_shrunk(source, len(idx), shrink))
         try:
             for i, gray in enumerate(ahead):
                 yield idx[0] + i, gray
