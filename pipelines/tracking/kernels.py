@@ -1,6 +1,7 @@
 """Compiled per-marker kernels of the SSD tracker (numba): each is one plain loop over markers and
 pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions);
-whole stages of one tracking step built from them: :mod:`pipelines.tracking.step_kernels`.
+eq. 1's block search: :mod:`pipelines.tracking.search_kernels`; whole stages of one tracking step
+built from them: :mod:`pipelines.tracking.step_kernels`.
 
 Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` is the frame, uint8 or float
 (:class:`~pipelines.tracking.patches.FrameView` ``.img``); positions ``uv (N, 2)`` float64 are
@@ -269,130 +270,6 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
 
 
 @njit(cache=True)
-def ssd_surfaces(img, cx, cy, templates, search_half, weights):
-    """Eq. 1: the weighted SSD ``sum w (I - T)^2`` of each template ``templates (N, P, P)`` over the
-    integer offsets ``-search_half .. search_half`` around integer ``(cx, cy) (N,)`` in ``img``, whose
-    search block must lie inside it; weights ``w (P, P)``.  Summed directly in float64 (no expansion
-    into correlations, whose float32 terms cancel).  Returns (N, S, S), row = v offset."""
-    n, p = templates.shape[0], templates.shape[1]
-    half = p // 2
-    s = 2 * search_half + 1
-    r = half + search_half
-    out = np.zeros((n, s, s))
-    block = np.empty((2 * r + 1, 2 * r + 1))
-    for i in range(n):
-        for y in range(2 * r + 1):
-            for x in range(2 * r + 1):
-                block[y, x] = img[cy[i] - r + y, cx[i] - r + x]
-        for a in range(p):
-            for b in range(p):
-                wv = np.float64(weights[a, b])
-                tv = np.float64(templates[i, a, b])
-                for dv in range(s):
-                    acc = out[i, dv]
-                    row = block[dv + a, b:b + s]
-                    for du in range(s):
-                        d = row[du] - tv
-                        acc[du] += wv * d * d
-    return out
-
-
-@njit(cache=True)
-def prior_costs(surface, templates, weights, prior_px):
-    """:func:`pipelines.tracking.patches.motion_prior`: each SSD surface (N, S, S) divided by its
-    template's weighted energy about its weighted mean (at least 1e-6), plus ``(offset / prior_px)^2``."""
-    n, s, p = surface.shape[0], surface.shape[1], templates.shape[1]
-    c = s // 2
-    total = 0.0
-    for a in range(p):
-        for b in range(p):
-            total += weights[a, b]
-    out = np.empty_like(surface)
-    for i in range(n):
-        mean = 0.0
-        for a in range(p):
-            for b in range(p):
-                mean += weights[a, b] / total * templates[i, a, b]
-        energy = 0.0
-        for a in range(p):
-            for b in range(p):
-                t = templates[i, a, b] - mean
-                energy += t * t * weights[a, b]
-        energy = max(energy, 1e-6)
-        for dv in range(s):
-            for du in range(s):
-                out[i, dv, du] = surface[i, dv, du] / energy + ((du - c) ** 2 + (dv - c) ** 2) / prior_px**2
-    return out
-
-
-@njit(cache=True)
-def block_offsets(img, cx, cy, templates, search_half, weights, prior_weights, prior_px, use_prior, subpixel):
-    """The block search in one call: :func:`ssd_surfaces`, the choice of :func:`surface_minimum`
-    (among the local minima by :func:`prior_costs` under ``prior_weights`` when ``use_prior``).
-    Returns offset (N, 2) (du, dv) px from the centres."""
-    surface = ssd_surfaces(img, cx, cy, templates, search_half, weights)
-    cost = prior_costs(surface, templates, prior_weights, prior_px) if use_prior else np.zeros((1, 1, 1))
-    offset, _, _ = surface_minimum(surface, cost, use_prior, subpixel)
-    return offset
-
-
-@njit(cache=True)
-def surface_minimum(surface, cost, use_cost, subpixel):
-    """Minimum of each surface (N, S, S): with ``use_cost``, the local minimum of ``surface``
-    (``<=`` its 3 x 3 neighbours, edges replicated) of least ``cost`` (N, S, S); else the global
-    minimum (first in row-major order on ties).  ``subpixel``: a parabola through the minimum and its
-    two neighbours per axis, step clipped to +-0.5, none at the border or for a non-convex fit.
-    Returns offset (N, 2) (du, dv) from the centre, minimum value (N,), at_edge (N,) bool; NaN
-    offset and value (at_edge False) for a surface holding NaN."""
-    n, s = surface.shape[0], surface.shape[1]
-    c = s // 2
-    offset = np.empty((n, 2))
-    best = np.empty(n)
-    at_edge = np.zeros(n, np.bool_)
-    for i in range(n):
-        finite = True
-        for a in range(s):
-            for b in range(s):
-                finite &= np.isfinite(surface[i, a, b])
-        if not finite:
-            offset[i, 0] = offset[i, 1] = best[i] = np.nan
-            continue
-        bv, bu, bc = -1, -1, np.inf
-        for a in range(s):
-            for b in range(s):
-                val = surface[i, a, b]
-                if use_cost:
-                    local = True
-                    for da in range(max(a - 1, 0), min(a + 2, s)):
-                        for db in range(max(b - 1, 0), min(b + 2, s)):
-                            if surface[i, da, db] < val:
-                                local = False
-                    if not local:
-                        continue
-                    val = cost[i, a, b]
-                if bv < 0 or val < bc:
-                    bv, bu, bc = a, b, val
-        m = np.float64(surface[i, bv, bu])
-        edge = bu == 0 or bu == s - 1 or bv == 0 or bv == s - 1
-        du, dv = np.float64(bu), np.float64(bv)
-        if subpixel and not edge:
-            for axis in range(2):
-                if axis == 0:
-                    prev, nxt = surface[i, bv, bu - 1], surface[i, bv, bu + 1]
-                else:
-                    prev, nxt = surface[i, bv - 1, bu], surface[i, bv + 1, bu]
-                denom = prev - 2.0 * m + nxt
-                step = 0.5 * (prev - nxt) / denom if denom > 1e-9 else 0.0
-                step = min(max(step, -0.5), 0.5)
-                if axis == 0:
-                    du += step
-                else:
-                    dv += step
-        offset[i, 0], offset[i, 1], best[i], at_edge[i] = du - c, dv - c, m, edge
-    return offset, best, at_edge
-
-
-@njit(cache=True)
 def _guide_mean(disp, order_row, allowed_row, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in
     ``order_row`` / ``allowed_row (K-1,)``: (du, dv, count); (0, 0, 0) without guides."""
@@ -448,4 +325,3 @@ def any_within(uv, separation):
             if np.sqrt(du * du + dv * dv) < separation:
                 return True
     return False
-

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from pipelines.tracking import kernels as kn
+from pipelines.tracking import search_kernels as sk
 
 #: Gauss-Newton stops when every marker's step is below this (px).
 REFINE_TOL_PX = 0.01
@@ -74,16 +75,16 @@ def ssd_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray, s
     """Eq. 1: the SSD surface of each template over integer offsets ``-search_half..search_half``
     around integer ``centres_px (N, 2)`` (the search blocks inside the frame).  Returns (N, S, S)
     float64, S = 2 * search_half + 1; row = v offset.  ``weights (P, P)`` weight each squared
-    difference (None = the plain sum of eq. 1).  Compiled: :func:`kernels.ssd_surfaces`."""
+    difference (None = the plain sum of eq. 1).  Compiled: :func:`search_kernels.ssd_surfaces`."""
     cx, cy, templates, weights = _search_args(centres_px, templates, weights)
-    return kn.ssd_surfaces(view.img, cx, cy, templates, int(search_half), weights)
+    return sk.ssd_surfaces(view.img, cx, cy, templates, int(search_half), weights)
 
 
 def motion_prior(surface: np.ndarray, templates: np.ndarray, weights: np.ndarray, prior_px: float) -> np.ndarray:
     """A cost surface (N, S, S) for choosing the match: the SSD divided by each template's weighted energy
     about its mean (so ~0 = perfect, ~2 = unrelated), plus ``(offset / prior_px)^2``: of two similar
-    blobs the one nearer the prediction wins.  Compiled: :func:`kernels.prior_costs`."""
-    return kn.prior_costs(np.ascontiguousarray(surface, np.float64), np.ascontiguousarray(templates, np.float64),
+    blobs the one nearer the prediction wins.  Compiled: :func:`search_kernels.prior_costs`."""
+    return sk.prior_costs(np.ascontiguousarray(surface, np.float64), np.ascontiguousarray(templates, np.float64),
                           np.ascontiguousarray(weights, np.float64), float(prior_px))
 
 
@@ -94,11 +95,11 @@ def block_search(view: FrameView, centres_px: np.ndarray, templates: np.ndarray,
     :func:`surface_minimum` (``subpixel``), choosing among the local minima by :func:`motion_prior`
     under ``prior_weights`` and ``prior_px`` when ``prior_weights`` is given (else the global
     minimum).  Returns the offsets (N, 2) (du, dv) px from the centres (NaN for a NaN template).
-    One compiled call: :func:`kernels.block_offsets`."""
+    One compiled call: :func:`search_kernels.block_offsets`."""
     cx, cy, templates, weights = _search_args(centres_px, templates, weights)
     use = prior_weights is not None
     pw = np.ascontiguousarray(prior_weights if use else weights, np.float64)
-    return kn.block_offsets(view.img, cx, cy, templates, int(search_half), weights, pw, float(prior_px), use,
+    return sk.block_offsets(view.img, cx, cy, templates, int(search_half), weights, pw, float(prior_px), use,
                             bool(subpixel))
 
 
@@ -126,7 +127,7 @@ def surface_minimum(surface: np.ndarray, subpixel: bool, cost: np.ndarray | None
     surface = np.ascontiguousarray(surface, np.float64)
     use = cost is not None
     c = np.ascontiguousarray(cost, np.float64) if use else np.zeros((1, 1, 1))
-    return kn.surface_minimum(surface, c, use, bool(subpixel))
+    return sk.surface_minimum(surface, c, use, bool(subpixel))
 
 
 @dataclass

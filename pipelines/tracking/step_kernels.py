@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, block_offsets, guided_motion_of, refine, template_model
+from pipelines.tracking.kernels import appearance, guided_motion_of, refine, template_model
+from pipelines.tracking.search_kernels import block_offsets
 
 #: :func:`settle`'s verdicts per marker.
 SETTLED, SLID, FADED = 0, 1, 2
@@ -100,7 +101,7 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
     located; the others are left to the caller (LOST).  With ``fast`` the fast path's outcome
     ``q_done, q_uv, q_res (N, ...)`` is kept where it settled and the fast path (:func:`quick`,
     ``max_shift``, ``max_residual``) is tried again at ``guess`` for the rest; what is still unsettled
-    is block-matched (:func:`~pipelines.tracking.kernels.block_offsets` of the previous-frame
+    is block-matched (:func:`~pipelines.tracking.search_kernels.block_offsets` of the previous-frame
     templates ``prev_templates[rows]``, ``weights``, the prior under ``prior_weights`` when
     ``use_prior``, ``subpixel``).  Returns ``inside (M,)`` (indices into the N), ``found (M, 2)``
     frame px, ``res (M,)`` (the fast path's residual, 0 for a block match), ``done (M,)`` (settled by

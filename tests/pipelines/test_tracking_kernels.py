@@ -1,4 +1,5 @@
-"""The compiled tracker kernels (pipelines.tracking.kernels) against plain numpy / OpenCV references
+"""The compiled tracker kernels (pipelines.tracking.kernels; the block search's:
+test_tracking_search_kernels.py) against plain numpy / OpenCV references
 (the vectorized implementations they replaced), on random images, on real frames of the sample
 capture, and at the edges: a marker at the crop border, a flat template, NaN positions."""
 
@@ -7,15 +8,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from scipy.ndimage import minimum_filter
 
 from pipelines.tracking import kernels as kn
 from pipelines.tracking import patches as pt
 from pipelines.tracking.guides import guide_order, guided_motion
-from pipelines.video import read_frame
-from tests.conftest import SAMPLE_CAPTURE
-
-h5py = pytest.importorskip("h5py")
 
 
 # --- references -------------------------------------------------------------------------------
@@ -106,21 +102,6 @@ def blob_image(centres, size=(120, 160), seed=0) -> np.ndarray:
     for u, v in centres:
         img -= 110 * np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * 2.5**2))
     return img.astype(np.float32)
-
-
-@pytest.fixture(scope="module")
-def real():
-    """Front-view frames 0 and 6 of the sample's first unit (float32) and the truth there."""
-    truth = SAMPLE_CAPTURE / "truth.h5"
-    if not truth.is_file():
-        pytest.skip(f"{truth} not found: run `make sample-videos`")
-    with h5py.File(truth, "r") as h5:
-        unit = sorted(h5["units"])[0]
-        uv, vis = h5[f"units/{unit}/uv_px"][0], h5[f"units/{unit}/visible"][0]
-    path = SAMPLE_CAPTURE / "units" / unit / "front.mp4"
-    keep = vis[0] & vis[6]
-    gray = [read_frame(path, f).astype(np.float32) for f in (0, 6)]
-    return gray, uv[0][keep], uv[6][keep]
 
 
 W11 = pt.gaussian_weights(5, 2.5).astype(np.float64)
@@ -234,7 +215,7 @@ def test_refine_with_a_nan_start_gives_nan_and_leaves_the_others():
     assert np.abs(pos[0] - 60).max() < 0.02 and res[0] < 0.01
 
 
-# --- appearance, surface minimum, guides ----------------------------------------------------------
+# --- appearance and guides ----------------------------------------------------------
 def test_appearance_matches_numpy_on_real_and_random_positions(real):
     (g0, _), uv0, _ = real
     view = pt.FrameView(g0.astype(np.uint8))
@@ -255,88 +236,6 @@ def test_appearance_matches_numpy_on_real_and_random_positions(real):
     assert np.median(got_d[:len(uv0)]) > 30 > np.median(got_d[len(uv0):])  # on markers vs beside
     d, f = pt.marker_appearance(view, np.array([[np.nan, 1.0]]), diameter)
     assert np.isnan(d).all() and np.isnan(f).all()
-
-
-def ref_surface_minimum(surface, subpixel, cost):
-    """The former numpy surface_minimum."""
-    n, s, _ = surface.shape
-    if cost is not None:
-        local = surface <= minimum_filter(surface, size=(1, 3, 3), mode="nearest")
-        cost = np.where(local, cost, np.inf)
-    iv, iu = np.divmod((surface if cost is None else cost).reshape(n, -1).argmin(axis=1), s)
-    rows = np.arange(n)
-    best = surface[rows, iv, iu].astype(np.float64)
-    at_edge = (iu == 0) | (iu == s - 1) | (iv == 0) | (iv == s - 1)
-    du, dv = iu.astype(np.float64), iv.astype(np.float64)
-    if subpixel:
-        ok = ~at_edge
-        r, a, b = rows[ok], iv[ok], iu[ok]
-        for val, prev, nxt in ((du, surface[r, a, b - 1], surface[r, a, b + 1]),
-                               (dv, surface[r, a - 1, b], surface[r, a + 1, b])):
-            denom = prev.astype(np.float64) - 2 * best[ok] + nxt
-            step = np.where(denom > 1e-9, 0.5 * (prev - nxt) / np.maximum(denom, 1e-9), 0.0)
-            val[ok] += np.clip(step, -0.5, 0.5)
-    return np.stack([du - s // 2, dv - s // 2], axis=1), best, at_edge
-
-
-# --- block search ---------------------------------------------------------------------------------
-def test_ssd_search_is_eq1_summed_over_each_offset_weighted_or_plain(real):
-    (g0, g1), uv0, uv1 = real
-    frame = g1.astype(np.uint8)
-    templates = pt.FrameView(g0).sample(uv0[:6], 5)
-    centres = np.rint(uv1[:6])
-    for weights in (pt.gaussian_weights(5, 3.0), None):
-        got = pt.ssd_search(pt.FrameView(frame), centres, templates, 8, weights)
-        w = np.ones((11, 11)) if weights is None else weights.astype(np.float64)
-        for i, (cx, cy) in enumerate(centres.astype(int)):
-            for dv in range(17):
-                for du in range(17):
-                    win = frame[cy - 13 + dv:cy - 2 + dv, cx - 13 + du:cx - 2 + du].astype(np.float64)
-                    assert got[i, dv, du] == pytest.approx((w * (win - templates[i]) ** 2).sum(), rel=1e-12)
-    plain = cv2.matchTemplate(frame[int(centres[0, 1]) - 13:int(centres[0, 1]) + 14,
-                                    int(centres[0, 0]) - 13:int(centres[0, 0]) + 14].astype(np.float32),
-                              templates[0], cv2.TM_SQDIFF)
-    np.testing.assert_allclose(got[0], plain, rtol=1e-4)  # eq. 1 as OpenCV sums it, in float32
-
-
-def test_block_search_is_the_surface_minimum_chosen_by_the_motion_prior(real):
-    (g0, g1), uv0, uv1 = real
-    view, templates, centres = pt.FrameView(g1.astype(np.uint8)), pt.FrameView(g0).sample(uv0, 5), np.rint(uv1)
-    w = pt.gaussian_weights(5, 3.0)
-    surface = pt.ssd_search(view, centres, templates, 8, w)
-    for prior, sub in ((w, True), (None, False)):
-        cost = None if prior is None else pt.motion_prior(surface, templates, prior, 8.0)
-        want, _, _ = pt.surface_minimum(surface, sub, cost)
-        np.testing.assert_array_equal(pt.block_search(view, centres, templates, 8, w, prior, 8.0, sub), want)
-    t = templates - (templates * (w / w.sum())).sum(axis=(1, 2), keepdims=True)  # the documented prior
-    d = np.arange(17) - 8
-    want = surface / (t * t * w).sum(axis=(1, 2))[:, None, None] + ((d[None] ** 2 + d[:, None] ** 2) / 64.0)[None]
-    np.testing.assert_allclose(pt.motion_prior(surface, templates, w, 8.0), want, rtol=1e-5)
-    found = centres + pt.block_search(view, centres, templates, 8, w, w, 8.0)
-    assert np.median(np.hypot(*(found - uv1).T)) < 0.5  # the markers, found across frames 0 -> 6
-
-
-def test_surface_minimum_matches_numpy_with_and_without_the_cost():
-    rng = np.random.default_rng(7)
-    d = np.arange(-8, 9)
-    bowl = (d[None, :] - rng.uniform(-9, 9, (300, 1, 1))) ** 2 + (d[:, None] - rng.uniform(-9, 9, (300, 1, 1))) ** 2
-    surface = (bowl + rng.normal(0, 3, bowl.shape)).astype(np.float32)  # many local minima
-    cost = surface / 50.0 + (d[None, :] ** 2 + d[:, None] ** 2)[None] / 16.0
-    for c in (None, cost):
-        for sub in (False, True):
-            got = pt.surface_minimum(surface, sub, c)
-            for g, r in zip(got, ref_surface_minimum(surface, sub, c)):
-                np.testing.assert_allclose(g, r, atol=1e-5)
-    assert pt.surface_minimum(surface, True, cost)[2].any()  # some minima on the border
-
-
-def test_surface_minimum_of_a_surface_holding_nan_is_nan():
-    surface = np.ones((2, 5, 5), np.float32)
-    surface[1, 2, 2] = 0.0
-    surface[0, 1, 3] = np.nan
-    offset, best, _ = pt.surface_minimum(surface, True, surface.astype(np.float64))
-    assert np.isnan(offset[0]).all() and np.isnan(best[0])
-    np.testing.assert_array_equal(offset[1], [0.0, 0.0])
 
 
 def test_guided_motion_matches_numpy():
@@ -396,90 +295,3 @@ def test_the_compiled_confidence_is_the_documented_formula():
     got = np.array([match_confidence(r, c) for r, c in zip(res, ratio)])
     np.testing.assert_array_equal(got, formula)  # bit for bit, NaN where the residual is NaN
     assert np.isnan(got[2]) and got[1] == 0.0 and got[3] == 0.0
-
-
-# --- the same-lip checks and the end of a step (step_kernels), against the numpy they replaced --------
-def _ref_lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed,
-                        lost_in_conflict, on_a_lip, diameter):
-    """The former Run._lip_prediction (numpy)."""
-    from pipelines.tracking.ssd_params import MIN_GUIDES
-    from pipelines.tracking.ssd_run import jumped
-
-    for _ in range(2):
-        seen = np.isfinite(new_uv).all(axis=1)
-        both = seen & old_seen
-        disp = np.where(both[:, None], new_uv - old_uv, np.nan)
-        motion, counts = np.zeros_like(disp), np.zeros(len(disp), int)
-        motion[lip_rows], counts[lip_rows] = guided_motion(disp, order[lip_rows], allowed[lip_rows])
-        guided = (counts >= MIN_GUIDES) & ~lost_in_conflict & (status != 6)
-        jump = both & guided & on_a_lip & jumped(disp, motion, diameter)
-        if not jump.any():
-            break
-        new_uv[jump], status[jump], conf[jump] = np.nan, 5, 0.0
-    base = np.where(old_seen[:, None], old_uv, pred)
-    use = guided & on_a_lip & np.isfinite(base).all(axis=1)
-    return np.where(use[:, None], base + motion, guess)
-
-
-def _ref_carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_conflict, order, allowed):
-    """The former velocity update and Run._carry_predictions (numpy)."""
-    from pipelines.tracking.ssd_params import MIN_GUIDES, VELOCITY_DAMPING
-
-    seen_now = np.isfinite(new_uv).all(axis=1)
-    both = seen_now & old_seen
-    disp = np.where(both[:, None], new_uv - old_uv, np.nan)
-    vel = np.where(both[:, None], disp, np.where(seen_now[:, None], 0.0, vel))
-    rows = np.flatnonzero(~seen_now)
-    mean, counts = np.zeros_like(disp), np.zeros(len(disp), int)
-    mean[rows], counts[rows] = guided_motion(disp, order[rows], allowed[rows])
-    coast = coast_vel * VELOCITY_DAMPING
-    lost_in_conflict = np.where(old_seen & ~seen_now, status == 6, lost_in_conflict)
-    guided = (counts >= MIN_GUIDES) & ~lost_in_conflict
-    motion = np.where(guided[:, None], mean, coast)
-    last = np.where(old_seen[:, None], old_uv, pred)
-    return vel, np.where(seen_now[:, None], vel, coast), np.where(seen_now[:, None], new_uv, last + motion), \
-        lost_in_conflict
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_lip_prediction_and_carry_equal_the_numpy_they_replaced(seed):
-    from pipelines.tracking import step_kernels as sk
-    from pipelines.tracking.guides import GUIDE_NEIGHBOURS
-    from pipelines.tracking.ssd_params import MIN_GUIDES, VELOCITY_DAMPING
-    from pipelines.tracking.ssd_run import _CONFLICT, _JUMP_LIMITS, _LOST
-
-    rng = np.random.default_rng(seed)
-    k, diameter = 24, 6.5
-    groups = rng.integers(0, 3, k)
-    old_uv = rng.uniform(50, 150, (k, 2))
-    old_seen = rng.random(k) < 0.8
-    old_uv[~old_seen & (rng.random(k) < 0.5)] = np.nan
-    order, allowed = guide_order(np.where(old_seen[:, None], old_uv, 100.0), groups)
-    new_uv = old_uv + rng.normal(0.5, 1.0, (k, 2))
-    new_uv[rng.random(k) < 0.2] = np.nan
-    new_uv[rng.random(k) < 0.15] += rng.normal(0, 8.0, 2)  # some jump onto another blob
-    status = rng.choice(np.array([2, 3, 4, 5, 6], np.uint8), k)
-    conf = rng.random(k)
-    pred, guess = rng.uniform(50, 150, (k, 2)), rng.uniform(50, 150, (k, 2))
-    vel, coast_vel = rng.normal(0, 1, (k, 2)), rng.normal(0, 1, (k, 2))
-    lost_in_conflict = rng.random(k) < 0.1
-    on_a_lip = groups != 0
-    lip_rows = np.flatnonzero(on_a_lip)
-
-    ref_uv, ref_status, ref_conf = new_uv.copy(), status.copy(), conf.copy()
-    want = _ref_lip_prediction(old_uv, old_seen, guess, ref_uv, ref_status, ref_conf, pred, lip_rows, order,
-                               allowed, lost_in_conflict, on_a_lip, diameter)
-    got_uv, got_status, got_conf = new_uv.copy(), status.copy(), conf.copy()
-    got = sk.lip_prediction(old_uv, old_seen, guess, got_uv, got_status, got_conf, pred, lip_rows, order, allowed,
-                            GUIDE_NEIGHBOURS, lost_in_conflict, on_a_lip, diameter, MIN_GUIDES, _CONFLICT, _LOST,
-                            *_JUMP_LIMITS)
-    np.testing.assert_array_equal(got, want)
-    np.testing.assert_array_equal(got_uv, ref_uv)
-    np.testing.assert_array_equal(got_status, ref_status)
-    np.testing.assert_array_equal(got_conf, ref_conf)
-
-    want = _ref_carry(ref_uv, old_uv, old_seen, ref_status, vel, coast_vel, pred, lost_in_conflict, order, allowed)
-    got = sk.carry(ref_uv, old_uv, old_seen, ref_status, vel, coast_vel, pred, lost_in_conflict, order, allowed,
-                   GUIDE_NEIGHBOURS, MIN_GUIDES, _CONFLICT, VELOCITY_DAMPING)
-    for g, w in zip(got, want):
-        np.testing.assert_array_equal(g, w)

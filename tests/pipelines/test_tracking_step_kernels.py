@@ -1,0 +1,95 @@
+"""Whole stages of a tracking step (pipelines.tracking.step_kernels) against the numpy code they
+replaced: the same-lip jump check and predictions, and the end of a step, on random scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipelines.tracking.guides import guide_order, guided_motion
+
+
+def _ref_lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed,
+                        lost_in_conflict, on_a_lip, diameter):
+    """The former Run._lip_prediction (numpy)."""
+    from pipelines.tracking.ssd_params import MIN_GUIDES
+    from pipelines.tracking.ssd_run import jumped
+
+    for _ in range(2):
+        seen = np.isfinite(new_uv).all(axis=1)
+        both = seen & old_seen
+        disp = np.where(both[:, None], new_uv - old_uv, np.nan)
+        motion, counts = np.zeros_like(disp), np.zeros(len(disp), int)
+        motion[lip_rows], counts[lip_rows] = guided_motion(disp, order[lip_rows], allowed[lip_rows])
+        guided = (counts >= MIN_GUIDES) & ~lost_in_conflict & (status != 6)
+        jump = both & guided & on_a_lip & jumped(disp, motion, diameter)
+        if not jump.any():
+            break
+        new_uv[jump], status[jump], conf[jump] = np.nan, 5, 0.0
+    base = np.where(old_seen[:, None], old_uv, pred)
+    use = guided & on_a_lip & np.isfinite(base).all(axis=1)
+    return np.where(use[:, None], base + motion, guess)
+
+
+def _ref_carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_conflict, order, allowed):
+    """The former velocity update and Run._carry_predictions (numpy)."""
+    from pipelines.tracking.ssd_params import MIN_GUIDES, VELOCITY_DAMPING
+
+    seen_now = np.isfinite(new_uv).all(axis=1)
+    both = seen_now & old_seen
+    disp = np.where(both[:, None], new_uv - old_uv, np.nan)
+    vel = np.where(both[:, None], disp, np.where(seen_now[:, None], 0.0, vel))
+    rows = np.flatnonzero(~seen_now)
+    mean, counts = np.zeros_like(disp), np.zeros(len(disp), int)
+    mean[rows], counts[rows] = guided_motion(disp, order[rows], allowed[rows])
+    coast = coast_vel * VELOCITY_DAMPING
+    lost_in_conflict = np.where(old_seen & ~seen_now, status == 6, lost_in_conflict)
+    guided = (counts >= MIN_GUIDES) & ~lost_in_conflict
+    motion = np.where(guided[:, None], mean, coast)
+    last = np.where(old_seen[:, None], old_uv, pred)
+    return vel, np.where(seen_now[:, None], vel, coast), np.where(seen_now[:, None], new_uv, last + motion), \
+        lost_in_conflict
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_lip_prediction_and_carry_equal_the_numpy_they_replaced(seed):
+    from pipelines.tracking import step_kernels as sk
+    from pipelines.tracking.guides import GUIDE_NEIGHBOURS
+    from pipelines.tracking.ssd_params import MIN_GUIDES, VELOCITY_DAMPING
+    from pipelines.tracking.ssd_run import _CONFLICT, _JUMP_LIMITS, _LOST
+
+    rng = np.random.default_rng(seed)
+    k, diameter = 24, 6.5
+    groups = rng.integers(0, 3, k)
+    old_uv = rng.uniform(50, 150, (k, 2))
+    old_seen = rng.random(k) < 0.8
+    old_uv[~old_seen & (rng.random(k) < 0.5)] = np.nan
+    order, allowed = guide_order(np.where(old_seen[:, None], old_uv, 100.0), groups)
+    new_uv = old_uv + rng.normal(0.5, 1.0, (k, 2))
+    new_uv[rng.random(k) < 0.2] = np.nan
+    new_uv[rng.random(k) < 0.15] += rng.normal(0, 8.0, 2)  # some jump onto another blob
+    status = rng.choice(np.array([2, 3, 4, 5, 6], np.uint8), k)
+    conf = rng.random(k)
+    pred, guess = rng.uniform(50, 150, (k, 2)), rng.uniform(50, 150, (k, 2))
+    vel, coast_vel = rng.normal(0, 1, (k, 2)), rng.normal(0, 1, (k, 2))
+    lost_in_conflict = rng.random(k) < 0.1
+    on_a_lip = groups != 0
+    lip_rows = np.flatnonzero(on_a_lip)
+
+    ref_uv, ref_status, ref_conf = new_uv.copy(), status.copy(), conf.copy()
+    want = _ref_lip_prediction(old_uv, old_seen, guess, ref_uv, ref_status, ref_conf, pred, lip_rows, order,
+                               allowed, lost_in_conflict, on_a_lip, diameter)
+    got_uv, got_status, got_conf = new_uv.copy(), status.copy(), conf.copy()
+    got = sk.lip_prediction(old_uv, old_seen, guess, got_uv, got_status, got_conf, pred, lip_rows, order, allowed,
+                            GUIDE_NEIGHBOURS, lost_in_conflict, on_a_lip, diameter, MIN_GUIDES, _CONFLICT, _LOST,
+                            *_JUMP_LIMITS)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_uv, ref_uv)
+    np.testing.assert_array_equal(got_status, ref_status)
+    np.testing.assert_array_equal(got_conf, ref_conf)
+
+    want = _ref_carry(ref_uv, old_uv, old_seen, ref_status, vel, coast_vel, pred, lost_in_conflict, order, allowed)
+    got = sk.carry(ref_uv, old_uv, old_seen, ref_status, vel, coast_vel, pred, lost_in_conflict, order, allowed,
+                   GUIDE_NEIGHBOURS, MIN_GUIDES, _CONFLICT, VELOCITY_DAMPING)
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
