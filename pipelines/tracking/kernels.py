@@ -303,8 +303,9 @@ def guided_motion(disp, order, allowed, n_guides):
 
 @njit(cache=True)
 def guided_motion_of(disp, order, allowed, rows, n_guides):
-    """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``
-    (no copy of them), in place in (K, ...) results: motion (K, 2) and counts (K,), zero elsewhere."""
+    """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``,
+    read where they are (no copy of those rows): motion (K, 2) and counts (K,), zero for the other
+    rows."""
     k = order.shape[0]
     motion = np.zeros((k, 2))
     counts = np.zeros(k, np.int64)
