@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
-from pipelines.detection_kernels import measure_blobs, one_per_blob
+from pipelines.detection_kernels import black_tophat, measure_blobs, one_per_blob
 
 #: Default marker size range, px (equivalent diameter at SHAPE_LEVEL darkness).
 DEFAULT_MIN_DIAMETER_PX = 2.5
@@ -115,38 +115,22 @@ def darkness_image(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
 
 
 def _darkness_u8(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
-    """(H, W) uint8 black top-hat (a closing is never below the image, so the difference fits)."""
-    # grey closing commutes with the exact uint8 -> float32 conversion; on uint8 it is ~2.5x faster
-    pieces = _disc_rectangles(int(np.ceil(BACKGROUND_SCALE * max_diameter_px + 2)) | 1)
-    background = _grey_op(_grey_op(gray, pieces, cv2.dilate, np.maximum), pieces, cv2.erode, np.minimum)
-    return cv2.subtract(background, gray)
+    """(H, W) uint8 black top-hat (a closing is never below the image, so the difference fits), with the
+    elliptic disc of :func:`_disc` (``BACKGROUND_SCALE`` times the largest marker, + 2 px), pixels
+    outside the image ignored: :func:`pipelines.detection_kernels.black_tophat`, the grey levels of
+    ``cv2.morphologyEx(MORPH_CLOSE)`` 3-5x faster on a tracker's re-detection box (OpenCV's cost there
+    is per call, and a disc takes eight rectangles each way)."""
+    n = int(np.ceil(BACKGROUND_SCALE * max_diameter_px + 2)) | 1
+    return black_tophat(np.ascontiguousarray(gray), _disc_half_widths(n))
 
 
 @lru_cache(maxsize=8)
-def _disc_rectangles(n: int) -> tuple[tuple[np.ndarray, tuple[int, int]], ...]:
-    """The ``n x n`` elliptic disc of :func:`_disc` as a union of centred rectangles (kernel, anchor):
-    one per distinct row half width, spanning the rows at least that wide.  A grey dilation (erosion)
-    by a union is the maximum (minimum) of the dilations (erosions) by its parts, and OpenCV filters a
-    rectangle separably (O(width + height) per pixel against O(area) for the disc): ~1.5-2x faster,
-    the same result to the grey level, borders included (each rectangle holds its anchor, so the
-    pixels outside the image are ignored either way)."""
+def _disc_half_widths(n: int) -> np.ndarray:
+    """Per row of the ``n x n`` disc of :func:`_disc`, the half width of its run of pixels around the
+    centre column (-1: a row without pixels), (n,) int64."""
     kernel = _disc(n)
     c = n // 2
-    half = [int(np.flatnonzero(row).max()) - c if row.any() else -1 for row in kernel]
-    out = []
-    for w in sorted({h for h in half if h >= 0}):
-        rows = [i for i, h in enumerate(half) if h >= w]
-        out.append((cv2.getStructuringElement(cv2.MORPH_RECT, (2 * w + 1, rows[-1] - rows[0] + 1)), (w, c - rows[0])))
-    return tuple(out)
-
-
-def _grey_op(img: np.ndarray, pieces, op, combine) -> np.ndarray:
-    """``op`` (cv2.dilate / cv2.erode) of ``img`` by the union of rectangles ``pieces``."""
-    out = None
-    for kernel, anchor in pieces:
-        part = op(img, kernel, anchor=anchor)
-        out = part if out is None else combine(out, part, out=out)
-    return out
+    return np.array([int(np.flatnonzero(row).max()) - c if row.any() else -1 for row in kernel], np.int64)
 
 
 def _robust_sigma(dark_u8: np.ndarray) -> float:

@@ -163,3 +163,74 @@ def one_per_blob(uv, reach):
                     break
         kept[i] = keep
     return kept
+
+
+#: Bytes the per-band table of :func:`black_tophat` may take: the image is dilated in bands of rows so
+#: that a full HD frame with large markers needs a few MB, not ``(half width + 1) x frame``.
+_TABLE_BYTES = 4 << 20
+
+
+@njit(cache=True)
+def _max3(out, a, b, c):
+    """``out = max(a, b, c)`` elementwise (1-D uint8 views of one length; a plain loop LLVM vectorizes)."""
+    for i in range(out.shape[0]):
+        out[i] = max(a[i], max(b[i], c[i]))
+
+
+@njit(cache=True)
+def _max_into(out, a):
+    """``out = max(out, a)`` elementwise (1-D uint8 views of one length)."""
+    for i in range(out.shape[0]):
+        out[i] = max(out[i], a[i])
+
+
+@njit(cache=True)
+def _dilate_padded(p, half, r, hmax, out):
+    """Grey dilation of ``p (H + 2r, W + 2 hmax) uint8`` (the image, zero around it) by the disc whose
+    row ``k`` (offset ``k - r``) spans columns ``-half[k] .. half[k]`` (``half[k] < 0``: none), into
+    ``out``'s image rows (its image columns are the result; zero is "ignored" for a maximum of uint8).
+    Per band of rows: the table of running row maxima over ``2h + 1`` columns (``h = 0 .. hmax``, each
+    from the last by two shifted maxima), then per disc row one shifted maximum, all on the flattened
+    rows (contiguous, vectorized; a shift of at most ``hmax`` columns stays in its row for the image's
+    columns)."""
+    rows, cols = p.shape
+    band = max(16, 2 * r, _TABLE_BYTES // ((hmax + 1) * cols) - 2 * r)
+    tab = np.empty((hmax + 1, (min(band, rows - 2 * r) + 2 * r) * cols), np.uint8)
+    o = out.ravel()
+    for b0 in range(r, rows - r, band):
+        b1 = min(b0 + band, rows - r)
+        flat = p[b0 - r:b1 + r].ravel()
+        n = flat.shape[0]
+        tab[0, :n] = flat
+        for h in range(1, hmax + 1):
+            tab[h, :h] = 0  # padding columns of the band's first and last rows: never an image column's
+            tab[h, n - h:n] = 0
+            _max3(tab[h, h:n - h], tab[h - 1, h:n - h], flat[:n - 2 * h], flat[2 * h:n])
+        lo, hi = b0 * cols, b1 * cols
+        o[lo:hi] = 0
+        base = (b0 - r) * cols  # the table's first row in p
+        for k in range(len(half)):
+            h = half[k]
+            if h >= 0:
+                s = lo - base + (k - r) * cols
+                _max_into(o[lo:hi], tab[h, s:s + hi - lo])
+
+
+@njit(cache=True)
+def black_tophat(img, half):
+    """``closing(img) - img`` of ``img (H, W) uint8`` with the disc of row half widths ``half (2r + 1,)``
+    int64 (see :func:`_dilate_padded`), pixels outside the image ignored, as OpenCV's
+    ``morphologyEx(MORPH_CLOSE)`` with its default border gives it, to the grey level.  The erosion is
+    the dilation of the inverted image (the disc is symmetric)."""
+    h_, w_ = img.shape
+    r = (len(half) - 1) // 2
+    hmax = 0
+    for k in range(len(half)):
+        hmax = max(hmax, half[k])
+    p = np.zeros((h_ + 2 * r, w_ + 2 * hmax), np.uint8)
+    p[r:r + h_, hmax:hmax + w_] = img
+    d = np.empty_like(p)
+    _dilate_padded(p, half, r, hmax, d)
+    p[r:r + h_, hmax:hmax + w_] = np.uint8(255) - d[r:r + h_, hmax:hmax + w_]
+    _dilate_padded(p, half, r, hmax, d)
+    return (np.uint8(255) - d[r:r + h_, hmax:hmax + w_]) - img

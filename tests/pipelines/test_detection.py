@@ -92,11 +92,23 @@ def test_bad_input_raises_input_error(kwargs, match_text):
 
 
 @pytest.mark.parametrize("max_diameter_px", [5.0, 9.3, 14.0])
-def test_rectangle_decomposed_closing_is_the_disc_closing_to_the_grey_level(max_diameter_px):
+def test_compiled_closing_is_opencvs_disc_closing_to_the_grey_level(max_diameter_px):
     gray, _ = face_frame(3)
     for crop in (gray, gray[7:60, 150:231]):  # borders included
         ref = cv2.morphologyEx(crop, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
         assert np.array_equal(darkness_image(crop, max_diameter_px), ref.astype(np.float32) - crop)
+
+
+def test_compiled_closing_matches_opencv_on_noise_tiny_images_and_in_bands():
+    """Noise has a maximum everywhere; images narrower than the disc have no interior; a disc of 101 px
+    on 1080 lines is dilated in several bands of rows."""
+    rng = np.random.default_rng(11)
+    cases = [((h, w), d) for h, w in ((1, 1), (1, 40), (40, 1), (3, 5), (24, 25), (61, 97)) for d in (2.0, 14.0)]
+    cases += [((1080, 1920), 62.0)]
+    for shape, max_diameter_px in cases:
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        ref = cv2.morphologyEx(img, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
+        assert np.array_equal(darkness_image(img, max_diameter_px), ref.astype(np.float32) - img), (shape, max_diameter_px)
 
 
 def test_histogram_noise_estimate_is_the_median_absolute_deviation():
