@@ -37,7 +37,14 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
-from pipelines.detection_kernels import black_tophat, measure_blobs, one_per_blob
+from pipelines.detection_kernels import (
+    black_tophat,
+    measure_blobs,
+    one_per_blob,
+    patches_at,
+    peak_candidates,
+    robust_sigma,
+)
 
 #: Default marker size range, px (equivalent diameter at SHAPE_LEVEL darkness).
 DEFAULT_MIN_DIAMETER_PX = 2.5
@@ -103,6 +110,7 @@ class Detections:
         return Detections(self.uv_px[index], self.diameter_px[index], self.contrast[index], self.score[index])
 
 
+@lru_cache(maxsize=16)
 def _disc(diameter_px: float) -> np.ndarray:
     n = int(np.ceil(diameter_px)) | 1
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (n, n))
@@ -135,22 +143,8 @@ def _disc_half_widths(n: int) -> np.ndarray:
 
 def _robust_sigma(dark_u8: np.ndarray) -> float:
     """``1.4826 * median(|dark - median(dark)|)`` of a uint8 image, exactly as ``np.median`` gives it,
-    from its 256-bin histogram (no sort of the pixels)."""
-    hist = cv2.calcHist([dark_u8], [0], None, [256], [0, 256]).ravel().astype(np.int64)
-    med = _hist_median(np.arange(256.0), hist)
-    dev = np.abs(np.arange(256.0) - med)
-    order = np.argsort(dev, kind="stable")
-    return 1.4826 * _hist_median(dev[order], hist[order])
-
-
-def _hist_median(values: np.ndarray, counts: np.ndarray) -> float:
-    """Median of a sample given as sorted distinct ``values`` with ``counts`` (mean of the two middle
-    elements for an even sample, as ``np.median``)."""
-    cum = np.cumsum(counts)
-    n = int(cum[-1])
-    lo = values[np.searchsorted(cum, (n - 1) // 2, side="right")]
-    hi = values[np.searchsorted(cum, n // 2, side="right")]
-    return float((lo + hi) / 2)
+    from its 256-bin histogram (no sort of the pixels): :func:`pipelines.detection_kernels.robust_sigma`."""
+    return float(robust_sigma(dark_u8 if dark_u8.ndim == 2 else dark_u8.reshape(1, -1)))
 
 
 def _check(gray: np.ndarray, min_d: float, max_d: float, roi) -> tuple[int, int, int, int]:
@@ -188,16 +182,11 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     px1, py1 = min(x0 + rw + pad, gray.shape[1]), min(y0 + rh + pad, gray.shape[0])
     dark_u8 = _darkness_u8(gray[py0:py1, px0:px1], max_diameter_px)
     thr = max(min_contrast, NOISE_SIGMAS * _robust_sigma(dark_u8[y0 - py0:y0 - py0 + rh, x0 - px0:x0 - px0 + rw]))
-    dark = dark_u8.astype(np.float32)
     near = None if near_px is None else np.asarray(near_px, float).reshape(-1, 2) - [px0, py0]
-    ys, xs = _peaks(dark, thr, max(min_diameter_px, 3.0), (x0 - px0, y0 - py0, rw, rh), near, near_radius_px)
+    ys, xs = _peaks(dark_u8, thr, max(min_diameter_px, 3.0), (x0 - px0, y0 - py0, rw, rh), near, near_radius_px)
     if len(ys) == 0:
         return Detections.empty()
-    padded = cv2.copyMakeBorder(dark, half, half, half, half, cv2.BORDER_CONSTANT, value=0.0)
-    span = np.arange(2 * half + 1)
-    patch = padded[ys[:, None, None] + span[None, :, None], xs[:, None, None] + span[None, None, :]].astype(
-        np.float64)  # (N, P, P) centred on each peak
-    m = _measure(patch, half, max_diameter_px)
+    m = _measure(patches_at(dark_u8, ys, xs, half), half, max_diameter_px)  # patches centred on each peak
     h, w = gray.shape
     edge = np.minimum.reduce([xs + px0, ys + py0, w - 1 - xs - px0, h - 1 - ys - py0])
     keep = edge >= m["diameter"] / 2 + 1  # a blob cut by the frame border is not measurable
@@ -244,46 +233,38 @@ def detect_around(gray: np.ndarray, points_px: np.ndarray, margin_px: float,
 _PEAK_REACH_PX = 5
 
 
-def _peaks(dark: np.ndarray, thr: float, peak_disc_px: float, roi: tuple[int, int, int, int],
+def _peaks(dark_u8: np.ndarray, thr: float, peak_disc_px: float, roi: tuple[int, int, int, int],
            near: np.ndarray | None, near_radius_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """The candidates ``(ys, xs) (N,)`` in ``dark (H, W)`` float32: local maxima of the lightly smoothed
+    """The candidates ``(ys, xs) (N,)`` in ``dark_u8 (H, W)``: local maxima of the lightly smoothed
     darkness (over a disc of ``peak_disc_px``) above ``thr``, inside ``roi = (x, y, w, h)``, and
     within ``near_radius_px`` of a point of ``near (P, 2)`` when given (NaN rows ignored).  With
-    points only the part of ``dark`` the points' neighbourhoods can depend on is smoothed and
+    points only the part of the darkness the points' neighbourhoods can depend on is smoothed and
     tested (``_PEAK_REACH_PX`` beyond the radius): the same peaks there as a test of the whole."""
     oy = ox = 0
+    pts = np.zeros((0, 2))
+    radius2 = np.inf
     if near is not None:
         pts = near[np.isfinite(near).all(axis=1)]
         if len(pts) == 0:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        radius2 = near_radius_px**2
         if np.isfinite(near_radius_px):
             reach = near_radius_px + _PEAK_REACH_PX
-            h, w = dark.shape
-            ox, oy = (int(max(np.floor(v - reach), 0)) for v in pts.min(axis=0))
-            x1, y1 = (int(min(np.ceil(v + reach) + 1, n)) for v, n in zip(pts.max(axis=0), (w, h)))
+            h, w = dark_u8.shape
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            ox, oy = max(int(np.floor(lo[0] - reach)), 0), max(int(np.floor(lo[1] - reach)), 0)
+            x1, y1 = min(int(np.ceil(hi[0] + reach)) + 1, w), min(int(np.ceil(hi[1] + reach)) + 1, h)
             if ox >= x1 or oy >= y1:
                 return np.zeros(0, np.intp), np.zeros(0, np.intp)
-            dark = dark[oy:y1, ox:x1]
+            dark_u8 = dark_u8[oy:y1, ox:x1]
+    dark = dark_u8.astype(np.float32)
     smooth = cv2.GaussianBlur(dark, (0, 0), 0.8)
-    peaks = (smooth >= cv2.dilate(smooth, _disc(peak_disc_px))) & (dark > thr)
-    x, y, rw, rh = roi[0] - ox, roi[1] - oy, roi[2], roi[3]
-    peaks[:max(y, 0)] = peaks[max(y + rh, 0):] = False
-    peaks[:, :max(x, 0)] = peaks[:, max(x + rw, 0):] = False
-    ys, xs = np.nonzero(peaks)
-    ys, xs = ys + oy, xs + ox
-    if near is not None:
-        ys, xs = _near(ys, xs, near, near_radius_px)
-    return ys, xs
-
-
-def _near(ys: np.ndarray, xs: np.ndarray, points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """The peaks ``(ys, xs) (N,)`` within ``radius`` px of one of ``points (P, 2)`` (u, v; NaN ignored)."""
-    points = points[np.isfinite(points).all(axis=1)]
-    if len(points) == 0 or len(ys) == 0:
-        return ys[:0], xs[:0]
-    d2 = (xs[:, None] - points[None, :, 0]) ** 2 + (ys[:, None] - points[None, :, 1]) ** 2
-    keep = (d2 <= radius**2).any(axis=1)
-    return ys[keep], xs[keep]
+    h, w = dark.shape
+    x, y = roi[0] - ox, roi[1] - oy
+    ys, xs = peak_candidates(smooth, cv2.dilate(smooth, _disc(peak_disc_px)), dark_u8, np.float32(thr),
+                             min(max(x, 0), w), min(max(y, 0), h), min(max(x + roi[2], 0), w),
+                             min(max(y + roi[3], 0), h), pts - [ox, oy], radius2)
+    return ys + oy, xs + ox
 
 
 def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:

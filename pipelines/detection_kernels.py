@@ -234,3 +234,72 @@ def black_tophat(img, half):
     p[r:r + h_, hmax:hmax + w_] = np.uint8(255) - d[r:r + h_, hmax:hmax + w_]
     _dilate_padded(p, half, r, hmax, d)
     return (np.uint8(255) - d[r:r + h_, hmax:hmax + w_]) - img
+
+
+@njit(cache=True)
+def _hist_median(values, counts):
+    """Median of a sample given as sorted ``values`` with ``counts`` (mean of the two middle elements
+    for an even sample, as ``np.median``)."""
+    cum = np.cumsum(counts)
+    n = cum[-1]
+    lo = values[np.searchsorted(cum, (n - 1) // 2, side="right")]
+    hi = values[np.searchsorted(cum, n // 2, side="right")]
+    return (lo + hi) / 2
+
+
+@njit(cache=True)
+def robust_sigma(dark):
+    """``1.4826 * median(|dark - median(dark)|)`` of ``dark (H, W) uint8`` (any strides), exactly as
+    ``np.median`` gives it, from its 256-bin histogram (no sort of the pixels)."""
+    hist = np.zeros(256, np.int64)
+    for y in range(dark.shape[0]):
+        for x in range(dark.shape[1]):
+            hist[dark[y, x]] += 1
+    values = np.arange(256).astype(np.float64)
+    dev = np.abs(values - _hist_median(values, hist))
+    order = np.argsort(dev, kind="mergesort")
+    return 1.4826 * _hist_median(dev[order], hist[order])
+
+
+@njit(cache=True)
+def peak_candidates(smooth, dilated, dark, thr, x0, y0, x1, y1, points, radius2):
+    """The candidates ``(ys, xs)`` in row-major order: pixels of the window ``[y0, y1) x [x0, x1)`` where
+    ``smooth (H, W)`` float32 is its own local maximum (``>= dilated``), ``dark (H, W) uint8`` exceeds
+    ``thr`` (float32, as numpy compares a float32 image with a Python float), and, when ``points (P, 2)``
+    (u, v; NaN rows ignored) has rows, within ``sqrt(radius2)`` px of one of them (``dx * dx + dy * dy
+    <= radius2`` in float64, as numpy squares)."""
+    ys = np.empty((y1 - y0) * (x1 - x0), np.intp)
+    xs = np.empty_like(ys)
+    m = 0
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if not (smooth[y, x] >= dilated[y, x] and dark[y, x] > thr):
+                continue
+            near = points.shape[0] == 0
+            for j in range(points.shape[0]):
+                du, dv = x - points[j, 0], y - points[j, 1]
+                if du * du + dv * dv <= radius2:  # False for NaN
+                    near = True
+                    break
+            if near:
+                ys[m], xs[m] = y, x
+                m += 1
+    return ys[:m], xs[:m]
+
+
+@njit(cache=True)
+def patches_at(dark, ys, xs, half):
+    """``(N, P, P)`` float64 patches of ``dark (H, W) uint8`` centred on ``(ys, xs) (N,)``, P = 2 half + 1,
+    zero outside the image."""
+    h, w = dark.shape
+    p = 2 * half + 1
+    out = np.zeros((len(ys), p, p))
+    for i in range(len(ys)):
+        for r in range(p):
+            y = ys[i] + r - half
+            if 0 <= y < h:
+                for c in range(p):
+                    x = xs[i] + c - half
+                    if 0 <= x < w:
+                        out[i, r, c] = dark[y, x]
+    return out

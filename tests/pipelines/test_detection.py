@@ -108,7 +108,8 @@ def test_compiled_closing_matches_opencv_on_noise_tiny_images_and_in_bands():
     for shape, max_diameter_px in cases:
         img = rng.integers(0, 256, shape).astype(np.uint8)
         ref = cv2.morphologyEx(img, cv2.MORPH_CLOSE, _disc(BACKGROUND_SCALE * max_diameter_px + 2))
-        assert np.array_equal(darkness_image(img, max_diameter_px), ref.astype(np.float32) - img), (shape, max_diameter_px)
+        dark = darkness_image(img, max_diameter_px)
+        assert np.array_equal(dark, ref.astype(np.float32) - img), (shape, max_diameter_px)
 
 
 def test_histogram_noise_estimate_is_the_median_absolute_deviation():
