@@ -31,43 +31,64 @@ class _Failed:
         self.error = error
 
 
-def read_ahead(items: Iterator[T], depth: int = READ_AHEAD_FRAMES) -> Iterator[T]:
-    """Yield what ``items`` yields, in order, produced by a background thread at most ``depth`` items
-    ahead.  ``items`` runs (and is closed, when it is a generator) in that thread only; closing this
-    iterator early stops the thread after the item it is producing."""
-    out: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
+def read_ahead(items: Iterator[T], depth: int = READ_AHEAD_FRAMES) -> ReadAhead[T]:
+    """What ``items`` yields, in order, produced by a background thread at most ``depth`` items ahead;
+    the thread starts now, so the first items are being made while the caller still works on
+    something else.  ``items`` runs (and is closed, when it is a generator) in that thread only;
+    :meth:`ReadAhead.close` stops the thread after the item it is producing."""
+    return ReadAhead(items, depth)
 
-    def produce() -> None:
-        try:
-            for item in items:
-                out.put(item)
-                if stop.is_set():
-                    return
-            out.put(_END)
-        except BaseException as error:  # handed to the consumer, raised there
-            out.put(_Failed(error))
-        finally:
-            close = getattr(items, "close", None)
-            if close is not None:
-                close()
 
-    worker = threading.Thread(target=produce, name="read-ahead", daemon=True)
-    worker.start()
-    try:
-        while True:
-            item = out.get()
-            if item is _END:
-                return
-            if isinstance(item, _Failed):
-                raise item.error
-            yield item
-    finally:
-        stop.set()
-        while worker.is_alive():  # free a producer blocked on a full queue, then let it finish
+class ReadAhead(Iterator[T]):
+    """The iterator :func:`read_ahead` returns (see there)."""
+
+    def __init__(self, items: Iterator[T], depth: int):
+        self._out: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._done = False
+        self._worker = threading.Thread(target=_produce, args=(items, self._out, self._stop), name="read-ahead",
+                                        daemon=True)  # holds the queue, not this iterator: dropped, it closes
+        self._worker.start()
+
+    def __del__(self) -> None:
+        self.close()
+
+    def __next__(self) -> T:
+        if self._done:
+            raise StopIteration
+        item = self._out.get()
+        if item is _END:
+            self.close()
+            raise StopIteration
+        if isinstance(item, _Failed):
+            self.close()
+            raise item.error
+        return item
+
+    def close(self) -> None:
+        """Stop the thread (after the item it is producing) and wait for it: ``items`` is closed then."""
+        self._done = True
+        self._stop.set()
+        while self._worker.is_alive():  # free a producer blocked on a full queue, then let it finish
             try:
                 while True:
-                    out.get_nowait()
+                    self._out.get_nowait()
             except queue.Empty:
                 pass
-            worker.join(0.01)
+            self._worker.join(0.01)
+
+
+def _produce(items: Iterator, out: queue.Queue, stop: threading.Event) -> None:
+    """The thread of a :class:`ReadAhead`: ``items`` into ``out`` until they end or ``stop`` is set."""
+    try:
+        for item in items:
+            out.put(item)
+            if stop.is_set():
+                return
+        out.put(_END)
+    except BaseException as error:  # handed to the consumer, raised there
+        out.put(_Failed(error))
+    finally:
+        close = getattr(items, "close", None)
+        if close is not None:
+            close()

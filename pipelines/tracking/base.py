@@ -193,9 +193,14 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     if frames.direction > 0:
         if source is None:
             source = iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS)
-        ahead = read_ahead(_shrunk(source, len(idx), shrink))
+        frames_left = _shrunk(source, len(idx), shrink)
+        first = next(frames_left, None)  # here, not through the thread: the run seeds on it at once
+        if first is None:
+            return
+        ahead = read_ahead(frames_left)  # the next frames decode while the start frame is worked on
         try:
-            for i, gray in enumerate(ahead):
+            yield idx[0], first
+            for i, gray in enumerate(ahead, 1):
                 yield idx[0] + i, gray
         finally:
             ahead.close()  # a run that stops early stops the decoding and lets the capture go now

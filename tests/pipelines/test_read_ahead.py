@@ -84,3 +84,19 @@ def test_a_cancelled_tracking_run_stops_its_decoding_at_once(tmp_path, tracker_n
         tracker.track(video, scene.uv_px[0], progress=cancel)
     assert caught.value is not None  # the traceback (and the run's frames) are still alive here
     assert not _ahead_threads()
+
+
+def test_the_producer_starts_at_once_and_a_dropped_stream_stops_it():
+    started = threading.Event()
+
+    def source():
+        started.set()
+        yield from range(10_000)
+
+    stream = read_ahead(source(), depth=2)
+    assert started.wait(5.0)  # before anything is asked of it: the caller works on meanwhile
+    del stream
+    deadline = time.monotonic() + 5.0
+    while _ahead_threads() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not _ahead_threads()
