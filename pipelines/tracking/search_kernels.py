@@ -25,22 +25,28 @@ def ssd_surfaces(img, cx, cy, templates, search_half, weights):
     half = p // 2
     s = 2 * search_half + 1
     r = half + search_half
-    out = np.zeros((n, s, s))
-    block = np.empty((2 * r + 1, 2 * r + 1))
+    m = 2 * r + 1
+    out = np.empty((n, s, s))
+    block = np.empty((m, m))
+    acc = np.empty(s)  # one surface row, summed over the template in row-major order (as written)
+    w = np.empty((p, p))
+    for a in range(p):
+        for b in range(p):
+            w[a, b] = np.float64(weights[a, b])
     for i in range(n):
-        for y in range(2 * r + 1):
-            for x in range(2 * r + 1):
+        for y in range(m):
+            for x in range(m):
                 block[y, x] = img[cy[i] - r + y, cx[i] - r + x]
-        for a in range(p):
-            for b in range(p):
-                wv = np.float64(weights[a, b])
-                tv = np.float64(templates[i, a, b])
-                for dv in range(s):
-                    acc = out[i, dv]
-                    row = block[dv + a, b:b + s]
-                    for du in range(s):
-                        d = row[du] - tv
+        for dv in range(s):
+            acc[:] = 0.0
+            for a in range(p):
+                for b in range(p):
+                    wv = w[a, b]
+                    tv = np.float64(templates[i, a, b])
+                    for du in range(s):  # the independent offsets innermost: one vectorized loop
+                        d = block[dv + a, b + du] - tv
                         acc[du] += wv * d * d
+            out[i, dv] = acc
     return out
 
 
