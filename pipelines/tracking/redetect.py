@@ -15,8 +15,9 @@ nearest its prediction when that detection is
 - clearly its own: nearer to its prediction than ``OWNERSHIP`` times any other lost marker's
   prediction, and the next detection at least ``UNIQUE_RATIO`` times farther away.
 
-One detection goes to one marker (nearest pairs first).  The tracker then takes the blob's look as
-the marker's new anchor (:meth:`pipelines.tracking.ssd_run.Run.step`).
+One detection goes to one marker (nearest pairs first; compiled:
+:func:`pipelines.tracking.kernels.assign_blobs`).  The tracker then takes the blob's look as the
+marker's new anchor (:meth:`pipelines.tracking.ssd_run.Run.step`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, detect_around
+from pipelines.tracking.kernels import assign_blobs
 
 #: A detection farther than this many marker diameters from the prediction is not the marker (ours).
 REDETECT_GATE_FRACTION = 0.4
@@ -75,29 +77,8 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
     if not len(det):
         return out
     seen = np.asarray(seen_px, float).reshape(-1, 2)
-    seen = seen[np.isfinite(seen).all(axis=1)]
-    if len(seen):
-        claimed = np.linalg.norm(det[:, None] - seen[None], axis=-1).min(axis=1) < CLAIMED_FRACTION * diameter_px
-        det = det[~claimed]
-    if not len(det):
-        return out
-    d = np.linalg.norm(guess[:, None] - det[None], axis=-1)  # (L, D), NaN rows for no prediction
-    d = np.where(np.isfinite(d), d, np.inf)
-    nearest = d.argmin(axis=1)
-    d1 = d[np.arange(len(guess)), nearest]
-    d2 = np.sort(d, axis=1)[:, 1] if d.shape[1] > 1 else np.full(len(guess), np.inf)
-    to_blob = d[:, nearest]  # (L, L): every lost marker's distance to each one's nearest blob
-    np.fill_diagonal(to_blob, np.inf)
-    rival = to_blob.min(axis=0)  # nearest other lost marker to my blob
     rivals = np.zeros((0, 2)) if rivals_px is None else np.asarray(rivals_px, float).reshape(-1, 2)
-    rivals = rivals[np.isfinite(rivals).all(axis=1)]
-    if len(rivals):  # ... counting the lost markers not looked for in this frame
-        rival = np.minimum(rival, np.linalg.norm(rivals[:, None] - det[nearest][None], axis=-1).min(axis=0))
-    good = (d1 <= REDETECT_GATE_FRACTION * diameter_px) & (d2 >= UNIQUE_RATIO * d1) & (d1 < OWNERSHIP * rival)
-    taken: set[int] = set()
-    for k in np.flatnonzero(good)[np.argsort(d1[good])]:
-        if int(nearest[k]) in taken:
-            continue
-        taken.add(int(nearest[k]))
-        out[k] = det[nearest[k]]
-    return out
+    return assign_blobs(np.ascontiguousarray(guess), np.ascontiguousarray(det, np.float64),
+                        np.ascontiguousarray(seen[np.isfinite(seen).all(axis=1)]),
+                        np.ascontiguousarray(rivals[np.isfinite(rivals).all(axis=1)]), CLAIMED_FRACTION * diameter_px,
+                        REDETECT_GATE_FRACTION * diameter_px, UNIQUE_RATIO, OWNERSHIP)

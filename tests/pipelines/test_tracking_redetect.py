@@ -116,3 +116,56 @@ def test_a_long_lost_marker_is_looked_for_on_every_few_frames_only(tmp_path, mon
     assert np.isnan(track.uv_px[:, 0]).all() and np.isfinite(track.uv_px[:, 1:]).all()
     want = [s for s in range(1, 16) if s <= REDETECT_EVERY_FRAME_FOR or s % REDETECT_EVERY == 0]
     assert steps == want and set(looked) == {1}
+
+
+def _assign_numpy(guess, det, seen, rivals, diameter_px):
+    """The choice as redetect made it in numpy before it was compiled (the reference)."""
+    from pipelines.tracking.redetect import CLAIMED_FRACTION, OWNERSHIP, REDETECT_GATE_FRACTION, UNIQUE_RATIO
+
+    out = np.full_like(guess, np.nan)
+    if len(seen):
+        claimed = np.linalg.norm(det[:, None] - seen[None], axis=-1).min(axis=1) < CLAIMED_FRACTION * diameter_px
+        det = det[~claimed]
+    if not len(det):
+        return out
+    d = np.linalg.norm(guess[:, None] - det[None], axis=-1)
+    d = np.where(np.isfinite(d), d, np.inf)
+    nearest = d.argmin(axis=1)
+    d1 = d[np.arange(len(guess)), nearest]
+    d2 = np.sort(d, axis=1)[:, 1] if d.shape[1] > 1 else np.full(len(guess), np.inf)
+    to_blob = d[:, nearest]
+    np.fill_diagonal(to_blob, np.inf)
+    rival = to_blob.min(axis=0)
+    if len(rivals):
+        rival = np.minimum(rival, np.linalg.norm(rivals[:, None] - det[nearest][None], axis=-1).min(axis=0))
+    good = (d1 <= REDETECT_GATE_FRACTION * diameter_px) & (d2 >= UNIQUE_RATIO * d1) & (d1 < OWNERSHIP * rival)
+    taken: set[int] = set()
+    for k in np.flatnonzero(good)[np.argsort(d1[good], kind="stable")]:
+        if int(nearest[k]) not in taken:
+            taken.add(int(nearest[k]))
+            out[k] = det[nearest[k]]
+    return out
+
+
+def test_the_compiled_choice_is_the_numpy_one_on_random_scenes():
+    """Crowded random scenes (lost markers, blobs, seen tracks and rivals a few px apart, NaN
+    predictions, empty sets): the same detection for every marker, to the bit."""
+    from pipelines.tracking.kernels import assign_blobs
+    from pipelines.tracking.redetect import CLAIMED_FRACTION, OWNERSHIP, REDETECT_GATE_FRACTION, UNIQUE_RATIO
+
+    rng = np.random.default_rng(4)
+    chosen = 0
+    for _ in range(400):
+        guess = rng.uniform(0, 30, (rng.integers(1, 8), 2))
+        guess[rng.random(len(guess)) < 0.15] = np.nan
+        pick = rng.integers(0, len(guess), rng.integers(1, 10))
+        det = guess[pick] + rng.normal(0, 1.5, (len(pick), 2))
+        det = np.where(np.isfinite(det), det, rng.uniform(0, 30, det.shape))
+        seen = rng.uniform(0, 30, (rng.integers(0, 5), 2))
+        rivals = rng.uniform(0, 30, (rng.integers(0, 3), 2))
+        ref = _assign_numpy(guess, det, seen, rivals, DIAMETER_PX)
+        got = assign_blobs(guess, det, seen, rivals, CLAIMED_FRACTION * DIAMETER_PX,
+                           REDETECT_GATE_FRACTION * DIAMETER_PX, UNIQUE_RATIO, OWNERSHIP)
+        assert np.array_equal(got, ref, equal_nan=True)
+        chosen += int(np.isfinite(ref).all(axis=1).sum())
+    assert chosen > 100  # the scenes exercise the choice, not only its refusals
