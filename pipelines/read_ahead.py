@@ -15,6 +15,7 @@ producing them is raised to the caller at the point of the stream where it happe
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 from collections.abc import Iterator
 from typing import TypeVar
@@ -51,6 +52,9 @@ class ReadAhead(Iterator[T]):
         self._worker.start()
 
     def __del__(self) -> None:
+        if sys.is_finalizing():  # daemon threads no longer run: waiting for one would never end
+            self._stop.set()
+            return
         self.close()
 
     def __next__(self) -> T:

@@ -100,3 +100,17 @@ def test_the_producer_starts_at_once_and_a_dropped_stream_stops_it():
     while _ahead_threads() and time.monotonic() < deadline:
         time.sleep(0.01)
     assert not _ahead_threads()
+
+
+def test_a_stream_still_referenced_at_exit_does_not_hold_the_interpreter():
+    """Its producer parked on a full queue; the interpreter must still exit at once."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("from pipelines.read_ahead import read_ahead\n"
+            "def src():\n    while True:\n        yield 1\n"
+            "KEEP = read_ahead(src(), depth=2)\nnext(KEEP)\nprint('done')\n")
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "done", out.stderr
