@@ -125,7 +125,16 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     before that step) or after ``iterations`` steps (its residual: where it ended).  One that moved
     more than ``max_shift`` px (or not finite) goes back to its start, with the residual there.
     Returns positions (N, 2) px and residuals (N,)."""
-    n, pp = t0.shape
+    n = t0.shape[0]
+    return refine_rows(img, uv, np.arange(n), np.arange(n), t0, grad_w, hinv, std, w, iterations, max_shift, tol)
+
+
+@njit(cache=True)
+def refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
+    """:func:`refine` of the starts ``uv[index]`` with the template models of rows ``rows`` of ``t0
+    (K, P*P)``, ``grad_w (K, 2, P*P)``, ``hinv (K, 2, 2)``, ``std (K,)`` (read in place, not copied):
+    positions (M, 2) px and residuals (M,), M = ``index.size``."""
+    n, pp = index.size, t0.shape[1]
     p = int(np.sqrt(pp) + 0.5)
     half = p // 2
     pos = np.empty((n, 2))
@@ -134,8 +143,10 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     ix0, ix1, iy0, iy1 = (np.empty(p, np.int64), np.empty(p, np.int64), np.empty(p, np.int64),
                           np.empty(p, np.int64))
     fx, fy = np.empty(p), np.empty(p)
-    for i in range(n):
-        u, v = uv[i, 0], uv[i, 1]
+    for j in range(n):
+        i = rows[j]
+        u0, v0 = uv[index[j], 0], uv[index[j], 1]
+        u, v = u0, v0
         st = std[i]
         r = np.nan
         for it in range(iterations + 1):
@@ -158,11 +169,11 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
             if abs(s0) < tol and abs(s1) < tol:
                 r = _ncc_residual(buf, sp, t0[i], st, w)
                 break
-        if not np.hypot(u - uv[i, 0], v - uv[i, 1]) <= max_shift:
-            u, v = uv[i, 0], uv[i, 1]
+        if not np.hypot(u - u0, v - v0) <= max_shift:
+            u, v = u0, v0
             _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, buf)
             r = _ncc_residual(buf, _centre(buf, w), t0[i], st, w)
-        pos[i, 0], pos[i, 1], res[i] = u, v, r
+        pos[j, 0], pos[j, 1], res[j] = u, v, r
     return pos, res
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, guided_motion_of, refine, template_model
+from pipelines.tracking.kernels import appearance, guided_motion_of, refine_rows, template_model
 from pipelines.tracking.search_kernels import block_offsets
 
 #: :func:`settle`'s verdicts per marker.
@@ -50,13 +50,9 @@ def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol)
     (frame px) with the template models of rows ``rows`` of ``t0 (K, P, P)``, ``grad_w (K, 2, P*P)``,
     ``hinv (K, 2, 2)``, ``std (K,)`` under unit weights ``w (P, P)``: positions (M, 2) frame px and
     residuals (M,)."""
-    m = index.size
     pp = w.size
-    start = np.empty((m, 2))
-    for j in range(m):
-        start[j, 0], start[j, 1] = uv[index[j], 0], uv[index[j], 1]
-    return refine(img, start, t0[rows].reshape(m, pp), grad_w[rows], hinv[rows], std[rows], w.reshape(pp), 4,
-                  max_shift, tol)
+    return refine_rows(img, uv, index, rows, t0.reshape(t0.shape[0], pp), grad_w, hinv, std, w.reshape(pp), 4,
+                       max_shift, tol)
 
 
 @njit(cache=True)
