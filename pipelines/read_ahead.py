@@ -52,6 +52,8 @@ class ReadAhead(Iterator[T]):
         self._worker.start()
 
     def __del__(self) -> None:
+        if not hasattr(self, "_worker"):  # its thread never started
+            return
         if sys.is_finalizing():  # daemon threads no longer run: waiting for one would never end
             self._stop.set()
             return
