@@ -126,8 +126,8 @@ def _darkness_u8(gray: np.ndarray, max_diameter_px: float) -> np.ndarray:
     """(H, W) uint8 black top-hat (a closing is never below the image, so the difference fits), with the
     elliptic disc of :func:`_disc` (``BACKGROUND_SCALE`` times the largest marker, + 2 px), pixels
     outside the image ignored: :func:`pipelines.detection_kernels.black_tophat`, the grey levels of
-    ``cv2.morphologyEx(MORPH_CLOSE)`` 3-5x faster on a tracker's re-detection box (OpenCV's cost there
-    is per call, and a disc takes eight rectangles each way)."""
+    ``cv2.morphologyEx(MORPH_CLOSE)``, 3-5x faster on a tracker's re-detection box (where OpenCV's
+    cost is per call)."""
     n = int(np.ceil(BACKGROUND_SCALE * max_diameter_px + 2)) | 1
     return black_tophat(np.ascontiguousarray(gray), _disc_half_widths(n))
 

@@ -1,6 +1,10 @@
-"""The compiled inner loop of :mod:`pipelines.detection`: measuring the blob at the centre of each
-darkness patch (numba; one plain loop over patches).  :func:`measure_blobs` computes exactly what
-``detection._measure`` documents, patch by patch:
+"""The compiled loops of :mod:`pipelines.detection` (numba): the darkness image
+(:func:`black_tophat`, the grey closing by a disc), its noise estimate (:func:`robust_sigma`), the
+candidate peaks (:func:`peak_candidates`) and their patches (:func:`patches_at`), the measurement
+of each candidate's blob (:func:`measure_blobs`) and the one-detection-per-blob test
+(:func:`one_per_blob`).
+
+:func:`measure_blobs` computes exactly what ``detection._measure`` documents, patch by patch:
 
 - ``peak``: the largest darkness in the central 3 x 3 pixels;
 - the blob: the pixels at ``shape_level`` of the peak within ``reach_px`` of the centre, grown from the

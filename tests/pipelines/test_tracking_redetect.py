@@ -150,8 +150,13 @@ def _assign_numpy(guess, det, seen, rivals, diameter_px):
 def test_the_compiled_choice_is_the_numpy_one_on_random_scenes():
     """Crowded random scenes (lost markers, blobs, seen tracks and rivals a few px apart, NaN
     predictions, empty sets): the same detection for every marker, to the bit."""
-    from pipelines.tracking.kernels import assign_blobs
-    from pipelines.tracking.redetect import CLAIMED_FRACTION, OWNERSHIP, REDETECT_GATE_FRACTION, UNIQUE_RATIO
+    from pipelines.tracking.redetect import (
+        CLAIMED_FRACTION,
+        OWNERSHIP,
+        REDETECT_GATE_FRACTION,
+        UNIQUE_RATIO,
+        assign_blobs,
+    )
 
     rng = np.random.default_rng(4)
     chosen = 0
