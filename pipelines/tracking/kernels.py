@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _axis(coord, half, size, i0, i1, frac):
     """Bilinear taps along one axis for the ``P`` samples ``coord + (-half .. half)``: the clamped
     lower / upper pixel indices ``i0, i1 (P,)`` and the upper tap's weight ``frac (P,)``."""
@@ -36,7 +36,7 @@ def _axis(coord, half, size, i0, i1, frac):
         frac[j] = x - lo
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
     """Bilinear patch centred on position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
     position is not finite); ``ix0 .. fy`` are (P,) scratch arrays."""
@@ -58,7 +58,7 @@ def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
             k += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sample_patches(img, uv, half):
     """(N, P, P) float32 bilinear patches centred on positions ``uv (N, 2)``."""
     n, p = uv.shape[0], 2 * half + 1
@@ -74,7 +74,7 @@ def sample_patches(img, uv, half):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _centre(buf, w):
     """Subtract the weighted mean from ``buf (P*P,)`` in place; return its weighted std."""
     m = 0.0
@@ -87,7 +87,7 @@ def _centre(buf, w):
     return np.sqrt(s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ncc_residual(x, sp, t0, st, w):
     """``sqrt(2 (1 - NCC))`` of the zero-mean patch ``x (P*P,)`` (weighted std ``sp``) against the
     zero-mean template ``t0 (P*P,)`` (weighted std ``st``)."""
@@ -98,7 +98,7 @@ def _ncc_residual(x, sp, t0, st, w):
     return np.sqrt(max(2.0 * (1.0 - ncc), 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ncc_residuals(patches, t0, w):
     """:func:`_ncc_residual` of each patch ``patches (N, P*P)`` float64 (centred here) against the
     zero-mean template ``t0 (N, P*P)`` under weights ``w (P*P,)``: (N,)."""
@@ -115,7 +115,7 @@ def ncc_residuals(patches, t0, w):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """Inverse-compositional Gauss-Newton translation, gain and offset normalized, per marker.
 
@@ -129,7 +129,7 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     return refine_rows(img, uv, np.arange(n), np.arange(n), t0, grad_w, hinv, std, w, iterations, max_shift, tol)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """:func:`refine` of the starts ``uv[index]`` with the template models of rows ``rows`` of ``t0
     (K, P*P)``, ``grad_w (K, 2, P*P)``, ``hinv (K, 2, 2)``, ``std (K,)`` (read in place, not copied):
@@ -177,7 +177,7 @@ def refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, iterations, max_
     return pos, res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def template_model(templates, w):
     """Precomputations of :func:`refine` for ``templates (N, P, P)`` under weights ``w (P, P)``
     (summing to 1): ``t0 (N, P, P)``, ``grad (N, 2, P, P)`` (d/du, d/dv: ``np.gradient``), ``hinv
@@ -226,7 +226,7 @@ def template_model(templates, w):
     return t0, grad, hinv, grad_w, std
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _tap(img, k, p, ix0, ix1, fx, iy0, iy1, fy):
     """The bilinear sample at flat patch index ``k`` (row-major, ``P = p``) from the taps of
     :func:`_axis`: the same arithmetic as :func:`_sample_into` for that pixel."""
@@ -237,7 +237,7 @@ def _tap(img, k, p, ix0, ix1, fx, iy0, iy1, fy):
     return (1.0 - ty) * top + ty * bot
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def appearance(img, uv, half, centre_i, near_i, ring_i):
     """Per marker, from one (P, P) patch: the median of the near ring (flat indices ``near_i``) minus
     the mean of the centre disc (``centre_i``), and the fraction of the outer ring (``ring_i``) at
@@ -280,7 +280,7 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
     return darkness, dark_ring
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _guide_mean(disp, order_row, allowed_row, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in
     ``order_row`` / ``allowed_row (K-1,)``: (du, dv, count); (0, 0, 0) without guides."""
@@ -300,7 +300,7 @@ def _guide_mean(disp, order_row, allowed_row, n_guides):
     return du, dv, count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def guided_motion(disp, order, allowed, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in each row
     of ``order (R, K-1)`` / ``allowed (R, K-1)``: motion (R, 2) (0 without guides), counts (R,)."""
@@ -312,7 +312,7 @@ def guided_motion(disp, order, allowed, n_guides):
     return motion, counts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def guided_motion_of(disp, order, allowed, rows, n_guides):
     """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``,
     read where they are (no copy of those rows): motion (K, 2) and counts (K,), zero for the other
@@ -325,7 +325,7 @@ def guided_motion_of(disp, order, allowed, rows, n_guides):
     return motion, counts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def any_within(uv, separation):
     """Whether two of the points ``uv (N, 2)`` (finite) lie closer than ``separation``: the distance
     as ``np.linalg.norm`` gives it (``sqrt(du^2 + dv^2)``), so the answer is the table's to the bit."""

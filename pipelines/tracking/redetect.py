@@ -84,7 +84,7 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
                         REDETECT_GATE_FRACTION * diameter_px, UNIQUE_RATIO, OWNERSHIP)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def assign_blobs(guess, det, seen, rivals, claimed_px, gate_px, unique_ratio, ownership):
     """:func:`redetect`'s choice of a detection for each lost marker.
 

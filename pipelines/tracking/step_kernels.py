@@ -22,13 +22,13 @@ from pipelines.tracking.search_kernels import block_offsets
 SETTLED, SLID, FADED = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _clip01(x):
     """``np.clip(x, 0, 1)``, NaN kept."""
     return x if x != x else min(max(x, 0.0), 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def confidence(residual, contrast_ratio, max_residual, min_ratio, full_ratio):
     """:func:`pipelines.tracking.ssd_params.match_confidence` of one match, the thresholds given:
     ``(1 - (residual / max_residual)^2)`` times the contrast ramp from ``min_ratio`` to ``full_ratio``,
@@ -37,14 +37,14 @@ def confidence(residual, contrast_ratio, max_residual, min_ratio, full_ratio):
     return _clip01(1.0 - q * q) * _clip01((contrast_ratio - min_ratio) / (full_ratio - min_ratio))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _window_inside(u, v, radius, width, height):
     """Whether the square window of ``radius`` px around ``(u, v)`` lies in the ``width x height``
     frame (:meth:`~pipelines.tracking.patches.FrameView.inside`; False for NaN)."""
     return (u - radius >= 0) and (u + radius <= width - 1) and (v - radius >= 0) and (v + radius <= height - 1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol):
     """:func:`~pipelines.tracking.kernels.refine` (4 iterations) of the positions ``uv[index]``
     (frame px) with the template models of rows ``rows`` of ``t0 (K, P, P)``, ``grad_w (K, 2, P*P)``,
@@ -55,7 +55,7 @@ def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol)
                        max_shift, tol)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, reach, max_shift,
           max_residual, tol):
     """The tracker's fast path (:func:`pipelines.tracking.ssd_follow.quick_match`) for N markers
@@ -87,7 +87,7 @@ def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, rea
     return done, uv, res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res, fast, a_t0, a_grad_w, a_hinv,
            a_std, w, half, search_half, weights, prior_weights, prior_px, use_prior, subpixel, max_shift,
            max_residual, tol):
@@ -147,7 +147,7 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
     return inside, found, res, done, tmpl
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a_std, tmpl, w,
            half, app_half, centre_i, near_i, ring_i, seed_contrast, ring_lim, drift, occlusion,
            drift_agree, max_residual, fallback, min_ratio, full_ratio, tol):
@@ -213,12 +213,12 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
     return found, res, conf, verdict
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _finite(uv, k):
     return np.isfinite(uv[k, 0]) and np.isfinite(uv[k, 1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_still):
     """:func:`pipelines.tracking.ssd_run.jumped` of ``disp (K, 2)`` against ``motion (K, 2)`` with
     the thresholds given (diameters; ``min_speed`` px): (K,) bool, False for NaN."""
@@ -236,7 +236,7 @@ def jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_sti
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _displacement(new_uv, old_uv, old_seen):
     """(K, 2) this frame's displacement of the markers seen in both frames, NaN for the others."""
     k = new_uv.shape[0]
@@ -247,7 +247,7 @@ def _displacement(new_uv, old_uv, old_seen):
     return disp
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed, n_guides,
                    lost_in_conflict, on_a_lip, diameter, min_guides, conflict, lost, max_deviation, max_across,
                    min_speed, max_still):
@@ -283,7 +283,7 @@ def lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_conflict, order, allowed, n_guides,
           min_guides, conflict, damping):
     """The end of a step (:meth:`pipelines.tracking.ssd_run.Run.step`): from the new positions

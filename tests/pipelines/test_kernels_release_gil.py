@@ -1,0 +1,31 @@
+"""Every compiled tracking and detection kernel releases Python's lock while it runs.
+
+A forward tracking run decodes in a background thread (:mod:`pipelines.read_ahead`) that needs the
+lock after every OpenCV call.  While a kernel held it, that thread waited for the tracker's next
+OpenCV call: in-run it took ~1.3 ms a frame to decode what takes ~0.6 ms alone, and every hand-over
+cost the tracker a wake-up (docs/benchmarks.md, tenth round)."""
+
+import numba
+import pytest
+
+import pipelines.detection_kernels
+import pipelines.tracking.kernels
+import pipelines.tracking.redetect
+import pipelines.tracking.search_kernels
+import pipelines.tracking.step_kernels
+
+MODULES = [pipelines.detection_kernels, pipelines.tracking.kernels, pipelines.tracking.redetect,
+           pipelines.tracking.search_kernels, pipelines.tracking.step_kernels]
+
+
+def _kernels(module):
+    return {name: obj for name, obj in vars(module).items()
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == module.__name__}
+
+
+@pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)
+def test_every_kernel_of_the_module_releases_the_interpreter_lock(module):
+    kernels = _kernels(module)
+    assert kernels, f"no compiled kernels found in {module.__name__}"
+    holding = sorted(name for name, k in kernels.items() if not k.targetoptions.get("nogil"))
+    assert holding == [], f"{module.__name__}: these kernels hold the lock: {holding} (use nogil=True)"
