@@ -5,8 +5,11 @@ A tracking step and the decoding of the next frame need not wait for each other:
 read, colour conversion and resize release Python's lock, so a thread decoding up to
 ``READ_AHEAD_FRAMES`` frames ahead runs on the other core while the tracker's step holds this one.
 On the sample this raised tracking throughput by 9-14 % (the two commits in turn) once OpenCV's own
-worker pool no longer spun on that core (:mod:`pipelines.cv_threads`; docs/benchmarks.md, seventh round).  Memory stays
-bounded: at most ``READ_AHEAD_FRAMES`` frames wait in the queue.
+worker pool no longer spun on that core (:mod:`pipelines.cv_threads`; docs/benchmarks.md, seventh
+round).  The thread needs Python's lock after each OpenCV call, so the tracker's compiled kernels
+release it while they run (``nogil``, held by tests/pipelines/test_kernels_release_gil.py): while
+they held it, the thread decoded at the steps' pace (tenth round).  Memory stays bounded: at most
+``READ_AHEAD_FRAMES`` frames wait in the queue.
 
 The frames and their order are exactly those of the source iterator; an error raised while
 producing them is raised to the caller at the point of the stream where it happened.
