@@ -23,6 +23,8 @@ import threading
 from collections.abc import Iterator
 from typing import TypeVar
 
+from pipelines.heap import keep_freed_memory
+
 T = TypeVar("T")
 
 #: Frames decoded ahead at most (memory: this many frames wait; 4 covers a step's jitter).
@@ -47,6 +49,7 @@ class ReadAhead(Iterator[T]):
     """The iterator :func:`read_ahead` returns (see there)."""
 
     def __init__(self, items: Iterator[T], depth: int):
+        keep_freed_memory()  # items made in one thread and freed in another (pipelines.heap)
         self._out: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._done = False

@@ -138,16 +138,35 @@ def iter_frames(path: str | Path, gray: bool = True, start: int = 0,
 def _read(cap: cv2.VideoCapture, gray: bool, first: np.ndarray | None = None) -> Iterator[np.ndarray]:
     """The frames of the open ``cap`` (after ``first``, already read, when given); releases it."""
     try:
-        frame = first
-        while True:
-            if frame is None:
-                ok, frame = cap.read()
-                if not ok:
-                    return
-            yield cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if gray else frame
-            frame = None
+        yield from (_gray_frames if gray else _colour_frames)(cap, first)
     finally:
         cap.release()
+
+
+def _colour_frames(cap: cv2.VideoCapture, first: np.ndarray | None) -> Iterator[np.ndarray]:
+    """BGR frames, each one new."""
+    if first is not None:
+        yield first
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            return
+        yield frame
+
+
+def _gray_frames(cap: cv2.VideoCapture, first: np.ndarray | None) -> Iterator[np.ndarray]:
+    """Gray frames, each one new, converted from one colour frame decoded into again and again
+    (``first`` is the first): a fresh colour frame each time, made in a read-ahead thread, kept the
+    allocator handing pages back to the kernel and faulting them in again (docs/benchmarks.md, tenth
+    round)."""
+    colour = first
+    if colour is not None:
+        yield cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+    while True:
+        ok, colour = cap.read(colour)
+        if not ok:
+            return
+        yield cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
 
 
 def read_frame(path: str | Path, index: int, gray: bool = True) -> np.ndarray:

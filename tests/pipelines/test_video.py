@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from db.errors import InputError
-from pipelines.video import iter_frames, probe_video, read_frame
+from pipelines.video import clear_probe_cache, iter_frames, probe_video, read_frame, stream_video
 from tests.pipelines.blobvideo import wandering_scene, write_blob_video
 
 
@@ -39,6 +39,20 @@ def test_probe_stream_and_seek_agree_with_opencv(clip):
     assert len(frames) == 12 and all(np.array_equal(a, b) for a, b in zip(frames, ref))
     assert np.array_equal(read_frame(clip, 7), ref[7])
     assert np.array_equal(next(iter_frames(clip, start=5)), ref[5])
+
+
+def test_every_frame_kept_stays_its_own_frame(clip):
+    """Gray frames are converted from one colour frame decoded into again and again: each gray frame
+    kept must still be its own, and colour frames are handed out fresh."""
+    ref = reference_frames(clip)
+    clear_probe_cache()
+    _, stream = stream_video(clip)  # its first frame is the probe's
+    kept = list(stream)
+    assert len(kept) == 12 and all(np.array_equal(a, b) for a, b in zip(kept, ref))
+    assert len({id(a) for a in kept}) == 12
+    colour = list(iter_frames(clip, gray=False))
+    assert all(np.array_equal(cv2.cvtColor(c, cv2.COLOR_BGR2GRAY), r) for c, r in zip(colour, ref))
+    assert len({c.ctypes.data for c in colour}) == 12
 
 
 def _count_frames(path) -> int:
