@@ -185,23 +185,25 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
                   source: Iterator[np.ndarray] | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
     (None: as recorded).  Forward streams from ``source`` when given (the video's frames from
-    ``frames.start``: :func:`open_forward`), decoded and shrunk by a background thread a few frames
-    ahead (:mod:`pipelines.read_ahead`); backward decodes chunks of :data:`BACKWARD_CHUNK_FRAMES`
-    frames and yields them reversed."""
+    ``frames.start``: :func:`open_forward`), decoded by a background thread a few frames ahead
+    (:mod:`pipelines.read_ahead`) and shrunk here: at 1920x1080 the shrink (~3.5 ms) costs what the
+    decoding does, and in that thread it set the pace (tracking throughput 0.39-0.40 of decoding
+    alone against 0.58-0.64 shrinking here; docs/benchmarks.md, tenth round).  Backward decodes
+    chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
         if source is None:
             source = iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS)
-        frames_left = _shrunk(source, len(idx), shrink)
+        frames_left = _first(source, len(idx))
         first = next(frames_left, None)  # here, not through the thread: the run seeds on it at once
         if first is None:
             return
         ahead = read_ahead(frames_left)  # the next frames decode while the start frame is worked on
         try:
-            yield idx[0], first
+            yield idx[0], shrink(first)
             for i, gray in enumerate(ahead, 1):
-                yield idx[0] + i, gray
+                yield idx[0] + i, shrink(gray)
         finally:
             ahead.close()  # a run that stops early stops the decoding and lets the capture go now
         return
@@ -217,11 +219,10 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
         hi = lo - 1
 
 
-def _shrunk(reader: Iterator[np.ndarray], count: int, shrink) -> Iterator[np.ndarray]:
-    """The first ``count`` frames of ``reader``, shrunk; ``reader`` is closed (its capture released)
-    when this ends or is closed."""
+def _first(reader: Iterator[np.ndarray], count: int) -> Iterator[np.ndarray]:
+    """The first ``count`` frames of ``reader``; ``reader`` is closed (its capture released) when this
+    ends or is closed."""
     try:
-        for gray in islice(reader, count):
-            yield shrink(gray)
+        yield from islice(reader, count)
     finally:
         reader.close()
