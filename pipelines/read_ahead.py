@@ -2,7 +2,7 @@
 previous ones.
 
 A tracking step and the decoding of the next frame need not wait for each other: OpenCV's video
-read, colour conversion and resize release Python's lock, so a thread decoding up to
+read and colour conversion release Python's lock, so a thread decoding up to
 ``READ_AHEAD_FRAMES`` frames ahead runs on the other core while the tracker's step holds this one.
 On the sample this raised tracking throughput by 9-14 % (the two commits in turn) once OpenCV's own
 worker pool no longer spun on that core (:mod:`pipelines.cv_threads`; docs/benchmarks.md, seventh

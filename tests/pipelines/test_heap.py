@@ -1,6 +1,7 @@
 """The allocator keeps freed memory (pipelines.heap): a forward stream's frames, made in the read-ahead
 thread and freed in the caller's, no longer fault fresh pages in for every frame."""
 
+import platform
 import subprocess
 import sys
 
@@ -39,7 +40,7 @@ print(faults / frames)
 def test_setting_the_thresholds_is_done_once_and_reports_the_same():
     first = keep_freed_memory()
     assert keep_freed_memory() is first
-    if sys.platform.startswith("linux"):
+    if sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc":
         assert first, "glibc's mallopt refused the thresholds"
 
 
