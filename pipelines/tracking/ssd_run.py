@@ -204,23 +204,13 @@ class Run:
         the part of the frames that the flow windows of every pyramid level can reach
         (``FLOW_WINDOW_REACH_PX`` plus the largest accepted correction around the markers and their
         guesses; origin on the coarsest level's grid)."""
-        start = self.uv[index]
-        both = np.vstack([start, fallback])
         reach = FLOW_WINDOW_REACH_PX + FLOW_MAX_CORRECTION * self.search_half
-        step = 2**FLOW_LEVELS
         h, w = gray.shape
-        x0, y0 = (np.maximum(np.floor(both.min(axis=0) - reach), 0) // step * step).astype(int)
-        x1, y1 = np.minimum(np.ceil(both.max(axis=0) + reach), [w, h]).astype(int)
-        origin = np.array([x0, y0], np.float32)
-        pts = (start - origin).reshape(-1, 1, 2).astype(np.float32)
-        init = (fallback - origin).reshape(-1, 1, 2).astype(np.float32)
+        x0, y0, x1, y1, pts, init = sk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
         out, ok, _ = cv2.calcOpticalFlowPyrLK(self.prev_gray[y0:y1, x0:x1], gray[y0:y1, x0:x1], pts, init,
                                               winSize=(FLOW_WIN_PX, FLOW_WIN_PX), maxLevel=FLOW_LEVELS,
                                               criteria=_FLOW_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        out = out.reshape(-1, 2).astype(np.float64) + origin
-        good = ok.ravel().astype(bool) & np.isfinite(out).all(axis=1)
-        good &= np.hypot(*(out - fallback).T) <= FLOW_MAX_CORRECTION * self.search_half  # not wild
-        return np.where(good[:, None], out, fallback)
+        return sk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 
     def _carry_predictions(self, new_uv: np.ndarray, old_uv: np.ndarray, old_seen: np.ndarray,
                            status: np.ndarray) -> None:

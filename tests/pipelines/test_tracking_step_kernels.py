@@ -93,3 +93,46 @@ def test_lip_prediction_and_carry_equal_the_numpy_they_replaced(seed):
                    GUIDE_NEIGHBOURS, MIN_GUIDES, _CONFLICT, VELOCITY_DAMPING)
     for g, w in zip(got, want):
         np.testing.assert_array_equal(g, w)
+
+
+def _ref_flow_crop(start, guess, reach, step, w, h):
+    """The former crop of Run._flow_prediction (numpy)."""
+    both = np.vstack([start, guess])
+    x0, y0 = (np.maximum(np.floor(both.min(axis=0) - reach), 0) // step * step).astype(int)
+    x1, y1 = np.minimum(np.ceil(both.max(axis=0) + reach), [w, h]).astype(int)
+    origin = np.array([x0, y0], np.float32)
+    return (x0, y0, x1, y1, (start - origin).reshape(-1, 1, 2).astype(np.float32),
+            (guess - origin).reshape(-1, 1, 2).astype(np.float32))
+
+
+def _ref_flow_result(out, ok, x0, y0, guess, limit):
+    """The former check of Run._flow_prediction's result (numpy)."""
+    out = out.reshape(-1, 2).astype(np.float64) + np.array([x0, y0], np.float32)
+    good = ok.ravel().astype(bool) & np.isfinite(out).all(axis=1)
+    good &= np.hypot(*(out - guess).T) <= limit
+    return np.where(good[:, None], out, guess)
+
+
+def test_flow_crop_and_result_match_the_numpy_they_replaced():
+    from pipelines.tracking.step_kernels import flow_crop, flow_result
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        n = int(rng.integers(1, 12))
+        w, h = int(rng.integers(200, 1000)), int(rng.integers(200, 800))
+        start = rng.uniform([-20, -20], [w + 20, h + 20], (n, 2))  # some beyond the frame: clipped
+        guess = start + rng.normal(0, 6, (n, 2))
+        reach = float(rng.uniform(60, 110))
+        got = flow_crop(start, guess, reach, 4, w, h)
+        ref = _ref_flow_crop(start, guess, reach, 4, w, h)
+        assert got[:4] == tuple(int(v) for v in ref[:4]) and got[0] % 4 == 0 and got[1] % 4 == 0
+        assert np.array_equal(got[4], ref[4]) and np.array_equal(got[5], ref[5])
+        x0, y0 = got[0], got[1]
+        out = (guess - [x0, y0] + rng.normal(0, 15, (n, 2))).reshape(-1, 1, 2).astype(np.float32)
+        out[rng.random(n) < 0.1] = np.nan  # a flow that blew up
+        ok = (rng.random((n, 1)) > 0.2).astype(np.uint8)  # some failed
+        limit = 24.0
+        res = flow_result(out, ok, x0, y0, guess, limit)
+        assert np.array_equal(res, _ref_flow_result(out, ok, x0, y0, guess, limit))
+        kept = ~np.all(res == guess, axis=1)
+        assert (ok.ravel()[kept] == 1).all() and np.isfinite(res).all()
