@@ -16,6 +16,12 @@ from pipelines.tracking.kernels import any_within
 SAME_BLOB_FRACTION = 0.6
 
 
+def all_apart(uv_px: np.ndarray, min_separation_px: float) -> bool:
+    """No two tracks of ``uv_px (K, 2)`` (NaN rows ignored: a NaN distance is never below) closer than
+    ``min_separation_px``: the usual frame, checked compiled without a K x K table."""
+    return not any_within(np.ascontiguousarray(uv_px, np.float64), float(min_separation_px))
+
+
 def resolve_conflicts(uv_px: np.ndarray, cost: np.ndarray, min_separation_px: float) -> np.ndarray:
     """Which tracks to keep when some are closer than ``min_separation_px``.
 
@@ -28,9 +34,9 @@ def resolve_conflicts(uv_px: np.ndarray, cost: np.ndarray, min_separation_px: fl
     idx = np.flatnonzero(keep)
     if len(idx) < 2:
         return keep
+    if all_apart(uv_px, min_separation_px):
+        return keep
     pts = uv_px[idx]
-    if not any_within(np.ascontiguousarray(pts, np.float64), float(min_separation_px)):
-        return keep  # the usual frame: every track clear of the others (checked compiled, no K x K table)
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
     np.fill_diagonal(d, np.inf)
     order = np.argsort(np.nan_to_num(cost[idx], nan=np.inf), kind="stable")

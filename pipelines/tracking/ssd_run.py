@@ -17,7 +17,7 @@ from pipelines.tracking import patches as pt
 from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
 from pipelines.tracking.guides import ANY_GROUP, GUIDE_NEIGHBOURS, guide_order
-from pipelines.tracking.identity import SAME_BLOB_FRACTION, resolve_conflicts
+from pipelines.tracking.identity import SAME_BLOB_FRACTION, all_apart, resolve_conflicts
 from pipelines.tracking.ssd_follow import follow, quick_match
 from pipelines.tracking.ssd_params import (
     FLOW_LEVELS,
@@ -163,7 +163,7 @@ class Run:
         if len(act):
             uv, st, cf, cs = follow(self, view, guess[act], act, quick)
             new_uv[act], status[act], conf[act], cost[act] = uv, st, cf, cs
-        if o["identity_check"]:
+        if o["identity_check"] and not all_apart(new_uv, SAME_BLOB_FRACTION * self.diameter):
             keep = resolve_conflicts(new_uv, cost, SAME_BLOB_FRACTION * self.diameter)
             clash = np.isfinite(new_uv).all(axis=1) & ~keep
             new_uv[clash], status[clash], conf[clash] = np.nan, TrackStatus.CONFLICT, 0.0

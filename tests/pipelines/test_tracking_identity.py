@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipelines.tracking.identity import close_encounters, resolve_conflicts
+from pipelines.tracking.identity import all_apart, close_encounters, resolve_conflicts
 
 
 def test_the_worse_of_two_close_tracks_is_dropped():
@@ -32,3 +32,11 @@ def test_close_encounters_lists_frames_and_pairs():
     uv = np.array([[[0.0, 0.0], [10.0, 0.0], [np.nan, np.nan]],
                    [[0.0, 0.0], [1.0, 0.0], [0.5, 0.5]]])
     assert close_encounters(uv, 2.0) == [(1, 0, 1), (1, 0, 2), (1, 1, 2)]
+
+
+def test_all_apart_ignores_untracked_rows_and_finds_a_close_pair():
+    uv = np.array([[10.0, 10.0], [np.nan, np.nan], [20.0, 10.0], [np.nan, 10.5]])
+    assert all_apart(uv, 5.0)  # the NaN rows are near nothing
+    uv[1] = [12.0, 11.0]
+    assert not all_apart(uv, 5.0)
+    assert all_apart(uv[:1], 5.0) and all_apart(np.zeros((0, 2)), 5.0)
