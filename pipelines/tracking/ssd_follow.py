@@ -61,10 +61,6 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     confidence (A,), identity cost (A,)."""
     o = run.o
     n = len(act)
-    status = np.full(n, _LOST, np.uint8)  # where the search block would leave the frame
-    uv = np.full((n, 2), np.nan)
-    conf = np.zeros(n)
-    cost = np.full(n, np.inf)
     fast = o["subpixel"] and o["predict"] and o["drift_control"]  # the anchor aligns at the prediction
     if quick is None:
         quick = QuickMatch(np.zeros(n, bool), np.zeros((n, 2)), np.zeros(n))
@@ -75,9 +71,14 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
         run.unit_fit_weights, run.half, run.search_half, run.search_weights, run.prior_weights,
         float(run.search_half * TRACK_PRIOR_FRACTION), bool(o["predict"]), bool(o["subpixel"]), QUICK_MAX_SHIFT_PX,
         QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)
-    if len(i) == 0:
-        return uv, status, conf, cost
-    if not o["subpixel"]:  # eq. 1 exactly: integer positions, residual for information only
+    if len(i) == 0 or not o["subpixel"]:  # the markers whose search block leaves the frame are LOST
+        status = np.full(n, _LOST, np.uint8)
+        uv = np.full((n, 2), np.nan)
+        conf = np.zeros(n)
+        cost = np.full(n, np.inf)
+        if len(i) == 0:
+            return uv, status, conf, cost
+        # eq. 1 exactly: integer positions, residual for information only
         prev_model = pt.template_model(tmpl, run.fit_weights)
         res = pt.normalized_residual(view.sample(found, run.half), prev_model.t0, run.fit_weights)
         uv[i], conf[i], cost[i], status[i] = found, np.clip(1.0 - res / MAX_RESIDUAL, 0.0, 1.0), res, _TRACKED
@@ -93,8 +94,4 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
         centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit, o["drift_control"], o["occlusion"],
         DRIFT_AGREE_PX, MAX_RESIDUAL, FALLBACK_CONFIDENCE, MIN_CONTRAST_RATIO, FULL_CONTRAST_RATIO,
         pt.REFINE_TOL_PX)
-    st = _VERDICT_STATUS[verdict]
-    good = st == _TRACKED
-    uv[i[good]], conf[i[good]], cost[i[good]] = found[good], c[good], res[good]
-    status[i] = st
-    return uv, status, conf, cost
+    return sk.follow_outcome(n, i, found, c, res, verdict, _VERDICT_STATUS, _TRACKED, _LOST)

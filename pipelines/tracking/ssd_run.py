@@ -139,12 +139,9 @@ class Run:
         """Track one more frame ``gray (H, W) uint8``: updates ``uv``, ``status``, ``conf``."""
         o = self.o
         self.steps += 1
-        old_uv, old_seen = self.uv.copy(), self._seen()
-        act = np.flatnonzero(old_seen)
-        if o["predict"]:
-            guess = np.where(old_seen[:, None], self.uv + VELOCITY_DAMPING * self.vel, self.pred)
-        else:
-            guess = np.where(old_seen[:, None], self.uv, self.pred)
+        old_uv = self.uv.copy()
+        old_seen, act, guess = sk.step_start(self.uv, self.status, _SEEN, self.vel, self.pred, VELOCITY_DAMPING,
+                                             bool(o["predict"]))
         view = pt.FrameView(gray)
         quick = None
         if o["predict"] and len(act):
@@ -223,9 +220,6 @@ class Run:
         self.vel, self.coast_vel, self.pred, self.lost_in_conflict = sk.carry(
             new_uv, old_uv, old_seen, status, self.vel, self.coast_vel, self.pred, self.lost_in_conflict, self.guides,
             self.guide_ok, GUIDE_NEIGHBOURS, MIN_GUIDES, _CONFLICT, VELOCITY_DAMPING)
-
-    def _seen(self) -> np.ndarray:
-        return np.isfinite(self.uv).all(axis=1) & _SEEN[self.status]
 
     def _mark(self, mask: np.ndarray, status: TrackStatus) -> None:
         self.uv[mask], self.status[mask], self.conf[mask] = np.nan, status, 0.0

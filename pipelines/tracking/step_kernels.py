@@ -1,7 +1,8 @@
 """Whole stages of one SSD tracking step, compiled (numba): the fast path (:func:`quick`) and the end of
 following (:func:`settle`), called by :mod:`pipelines.tracking.ssd_follow`; the same-lip checks and
-predictions (:func:`lip_prediction`, :func:`carry`) and the flow's crop and result check
-(:func:`flow_crop`, :func:`flow_result`), called by :mod:`pipelines.tracking.ssd_run`.
+predictions (:func:`lip_prediction`, :func:`carry`), the flow's crop and result check
+(:func:`flow_crop`, :func:`flow_result`) and the step's start (:func:`step_start`), called by
+:mod:`pipelines.tracking.ssd_run`; following's result (:func:`follow_outcome`).
 They chain the per-marker kernels of :mod:`pipelines.tracking.kernels` in one call each: a step
 follows ~41 markers, the fast path settles most of them, and its cost had been mostly the Python
 (small numpy operations) between the kernels.
@@ -367,3 +368,45 @@ def flow_result(out, ok, x0, y0, guess, max_correction_px):
         good = good and np.hypot(u - guess[k, 0], v - guess[k, 1]) <= max_correction_px
         res[k, 0], res[k, 1] = (u, v) if good else (guess[k, 0], guess[k, 1])
     return res
+
+
+@njit(cache=True, nogil=True)
+def follow_outcome(n, inside, found, conf, res, verdict, verdict_status, tracked, lost):
+    """:func:`pipelines.tracking.ssd_follow.follow`'s result for its ``n`` markers from
+    :func:`settle`'s for the ``inside (M,)`` ones: status ``verdict_status[verdict]`` (``lost`` for
+    the others), and where that is ``tracked`` the position, confidence and cost (``res``); NaN, 0
+    and inf elsewhere.  Returns uv (n, 2), status (n,) uint8, confidence (n,), cost (n,)."""
+    uv = np.full((n, 2), np.nan)
+    status = np.full(n, lost, np.uint8)
+    conf_out = np.zeros(n)
+    cost = np.full(n, np.inf)
+    for j in range(inside.shape[0]):
+        k = inside[j]
+        st = verdict_status[verdict[j]]
+        status[k] = st
+        if st == tracked:
+            uv[k, 0], uv[k, 1], conf_out[k], cost[k] = found[j, 0], found[j, 1], conf[j], res[j]
+    return uv, status, conf_out, cost
+
+
+@njit(cache=True, nogil=True)
+def step_start(uv, status, seen_status, vel, pred, damping, predict):
+    """The start of a step (:meth:`pipelines.tracking.ssd_run.Run.step`) for K markers at ``uv (K, 2)``
+    with ``status (K,)``: which were seen (a finite position and ``seen_status[status]``), their rows,
+    and every marker's guess: a seen one's position (+ ``damping`` times its velocity ``vel`` with
+    ``predict``), an unseen one's prediction ``pred``.  Returns seen (K,) bool, rows (S,), guess (K, 2)."""
+    k = uv.shape[0]
+    seen = np.empty(k, np.bool_)
+    rows = np.empty(k, np.int64)
+    guess = np.empty((k, 2))
+    n = 0
+    for m in range(k):
+        seen[m] = np.isfinite(uv[m, 0]) and np.isfinite(uv[m, 1]) and seen_status[status[m]]
+        if seen[m]:
+            rows[n] = m
+            n += 1
+            for a in range(2):
+                guess[m, a] = uv[m, a] + damping * vel[m, a] if predict else uv[m, a]
+        else:
+            guess[m, 0], guess[m, 1] = pred[m, 0], pred[m, 1]
+    return seen, rows[:n].copy(), guess

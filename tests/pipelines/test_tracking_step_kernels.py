@@ -136,3 +136,39 @@ def test_flow_crop_and_result_match_the_numpy_they_replaced():
         assert np.array_equal(res, _ref_flow_result(out, ok, x0, y0, guess, limit))
         kept = ~np.all(res == guess, axis=1)
         assert (ok.ravel()[kept] == 1).all() and np.isfinite(res).all()
+
+
+def test_step_start_and_follow_outcome_match_the_numpy_they_replaced():
+    from pipelines.tracking.base import TrackStatus
+    from pipelines.tracking.ssd_follow import _VERDICT_STATUS
+    from pipelines.tracking.step_kernels import follow_outcome, step_start
+
+    seen_status = np.zeros(256, bool)
+    seen_status[[TrackStatus.SEED, TrackStatus.TRACKED, TrackStatus.REACQUIRED]] = True
+    rng = np.random.default_rng(12)
+    for _ in range(200):
+        k = int(rng.integers(1, 40))
+        uv = rng.uniform(0, 600, (k, 2))
+        uv[rng.random(k) < 0.2] = np.nan
+        status = rng.integers(0, 7, k).astype(np.uint8)
+        vel, pred = rng.normal(0, 2, (k, 2)), rng.uniform(0, 600, (k, 2))
+        for predict in (True, False):
+            seen, rows, guess = step_start(uv, status, seen_status, vel, pred, 0.8, predict)
+            ref_seen = np.isfinite(uv).all(axis=1) & seen_status[status]
+            ref_guess = np.where(ref_seen[:, None], uv + 0.8 * vel if predict else uv, pred)
+            assert np.array_equal(seen, ref_seen) and np.array_equal(rows, np.flatnonzero(ref_seen))
+            assert np.array_equal(guess, ref_guess)
+        m = int(rng.integers(0, k + 1))
+        inside = np.sort(rng.choice(k, m, replace=False)).astype(np.int64)
+        found, conf, res = rng.uniform(0, 600, (m, 2)), rng.random(m), rng.random(m)
+        verdict = rng.integers(0, 3, m).astype(np.int64)
+        uv_o, st_o, cf_o, cs_o = follow_outcome(k, inside, found, conf, res, verdict, _VERDICT_STATUS,
+                                               int(TrackStatus.TRACKED), int(TrackStatus.LOST))
+        st = _VERDICT_STATUS[verdict]
+        good = st == TrackStatus.TRACKED
+        ref_uv, ref_st = np.full((k, 2), np.nan), np.full(k, TrackStatus.LOST, np.uint8)
+        ref_cf, ref_cs = np.zeros(k), np.full(k, np.inf)
+        ref_uv[inside[good]], ref_cf[inside[good]], ref_cs[inside[good]] = found[good], conf[good], res[good]
+        ref_st[inside] = st
+        assert np.array_equal(uv_o, ref_uv, equal_nan=True) and np.array_equal(st_o, ref_st)
+        assert np.array_equal(cf_o, ref_cf) and np.array_equal(cs_o, ref_cs)
