@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from db.errors import InputError
+from pipelines.tracking import flow_kernels as fk
 from pipelines.tracking import patches as pt
 from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
@@ -203,11 +204,11 @@ class Run:
         guesses; origin on the coarsest level's grid)."""
         reach = FLOW_WINDOW_REACH_PX + FLOW_MAX_CORRECTION * self.search_half
         h, w = gray.shape
-        x0, y0, x1, y1, pts, init = sk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
+        x0, y0, x1, y1, pts, init = fk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
         out, ok, _ = cv2.calcOpticalFlowPyrLK(self.prev_gray[y0:y1, x0:x1], gray[y0:y1, x0:x1], pts, init,
                                               winSize=(FLOW_WIN_PX, FLOW_WIN_PX), maxLevel=FLOW_LEVELS,
                                               criteria=_FLOW_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        return sk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
+        return fk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 
     def _carry_predictions(self, new_uv: np.ndarray, old_uv: np.ndarray, old_seen: np.ndarray,
                            status: np.ndarray) -> None:

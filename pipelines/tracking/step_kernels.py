@@ -1,8 +1,7 @@
 """Whole stages of one SSD tracking step, compiled (numba): the fast path (:func:`quick`) and the end of
 following (:func:`settle`), called by :mod:`pipelines.tracking.ssd_follow`; the same-lip checks and
-predictions (:func:`lip_prediction`, :func:`carry`), the flow's crop and result check
-(:func:`flow_crop`, :func:`flow_result`) and the step's start (:func:`step_start`), called by
-:mod:`pipelines.tracking.ssd_run`; following's result (:func:`follow_outcome`).
+predictions (:func:`lip_prediction`, :func:`carry`) and the step's start (:func:`step_start`),
+called by :mod:`pipelines.tracking.ssd_run`; following's result (:func:`follow_outcome`).
 They chain the per-marker kernels of :mod:`pipelines.tracking.kernels` in one call each: a step
 follows ~41 markers, the fast path settles most of them, and its cost had been mostly the Python
 (small numpy operations) between the kernels.
@@ -327,47 +326,6 @@ def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_confli
             pred_out[m, a] = new_uv[m, a] if seen_now else last + motion
             coast_out[m, a] = vel_out[m, a] if seen_now else coast
     return vel_out, coast_out, pred_out, conflict_out
-
-
-@njit(cache=True, nogil=True)
-def flow_crop(start, guess, reach, step, width, height):
-    """The flow's crop (:meth:`pipelines.tracking.ssd_run.Run._flow_prediction`): the box ``reach`` px
-    around the N markers' last positions ``start (N, 2)`` and guesses ``guess (N, 2)`` (finite), clipped
-    to the ``width x height`` frame, its origin on the ``step`` px grid.  Returns ``x0, y0, x1, y1`` and
-    both point sets relative to the origin as ``calcOpticalFlowPyrLK`` takes them, (N, 1, 2) float32."""
-    lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
-    for pts in (start, guess):
-        for k in range(pts.shape[0]):
-            lo_x, hi_x = min(lo_x, pts[k, 0]), max(hi_x, pts[k, 0])
-            lo_y, hi_y = min(lo_y, pts[k, 1]), max(hi_y, pts[k, 1])
-    x0 = int(max(np.floor(lo_x - reach), 0.0) // step * step)
-    y0 = int(max(np.floor(lo_y - reach), 0.0) // step * step)
-    x1 = int(min(np.ceil(hi_x + reach), float(width)))
-    y1 = int(min(np.ceil(hi_y + reach), float(height)))
-    ox, oy = np.float64(np.float32(x0)), np.float64(np.float32(y0))
-    n = start.shape[0]
-    rel_start = np.empty((n, 1, 2), np.float32)
-    rel_guess = np.empty((n, 1, 2), np.float32)
-    for k in range(n):
-        rel_start[k, 0, 0], rel_start[k, 0, 1] = np.float32(start[k, 0] - ox), np.float32(start[k, 1] - oy)
-        rel_guess[k, 0, 0], rel_guess[k, 0, 1] = np.float32(guess[k, 0] - ox), np.float32(guess[k, 1] - oy)
-    return x0, y0, x1, y1, rel_start, rel_guess
-
-
-@njit(cache=True, nogil=True)
-def flow_result(out, ok, x0, y0, guess, max_correction_px):
-    """The flow's predictions (N, 2) frame px from ``calcOpticalFlowPyrLK``'s ``out (N, 1, 2)`` float32
-    (relative to the crop's origin ``x0, y0``) and ``ok (N, 1)``: ``guess (N, 2)`` where the flow failed,
-    is not finite, or moved more than ``max_correction_px`` from the guess (wild)."""
-    n = guess.shape[0]
-    ox, oy = np.float64(np.float32(x0)), np.float64(np.float32(y0))
-    res = np.empty((n, 2))
-    for k in range(n):
-        u, v = np.float64(out[k, 0, 0]) + ox, np.float64(out[k, 0, 1]) + oy
-        good = ok[k, 0] != 0 and np.isfinite(u) and np.isfinite(v)
-        good = good and np.hypot(u - guess[k, 0], v - guess[k, 1]) <= max_correction_px
-        res[k, 0], res[k, 1] = (u, v) if good else (guess[k, 0], guess[k, 1])
-    return res
 
 
 @njit(cache=True, nogil=True)

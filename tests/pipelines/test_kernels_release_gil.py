@@ -9,13 +9,14 @@ import numba
 import pytest
 
 import pipelines.detection_kernels
+import pipelines.tracking.flow_kernels
 import pipelines.tracking.kernels
 import pipelines.tracking.redetect
 import pipelines.tracking.search_kernels
 import pipelines.tracking.step_kernels
 
-MODULES = [pipelines.detection_kernels, pipelines.tracking.kernels, pipelines.tracking.redetect,
-           pipelines.tracking.search_kernels, pipelines.tracking.step_kernels]
+MODULES = [pipelines.detection_kernels, pipelines.tracking.flow_kernels, pipelines.tracking.kernels,
+           pipelines.tracking.redetect, pipelines.tracking.search_kernels, pipelines.tracking.step_kernels]
 
 
 def _kernels(module):

@@ -114,7 +114,7 @@ def _ref_flow_result(out, ok, x0, y0, guess, limit):
 
 
 def test_flow_crop_and_result_match_the_numpy_they_replaced():
-    from pipelines.tracking.step_kernels import flow_crop, flow_result
+    from pipelines.tracking.flow_kernels import flow_crop, flow_result
 
     rng = np.random.default_rng(11)
     for _ in range(300):
