@@ -11,6 +11,7 @@ import numpy as np
 
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import TrackStatus
+from pipelines.tracking.recover_kernels import reacquire_due
 from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
 from pipelines.tracking.ssd_params import (
     MIN_CONTRAST_RATIO,
@@ -38,16 +39,12 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
     """Search for every unseen marker near its prediction ``guess (K, 2)`` with its anchor template;
     accept a strict match that no other track holds (status REACQUIRED).  Tried every frame for the
     first ``REACQUIRE_EVERY_FRAME_FOR`` frames a marker is unseen, then every ``REACQUIRE_EVERY``."""
-    seen = np.isfinite(new_uv).all(axis=1)
-    run.unseen_for = np.where(run.wanted & ~seen, run.unseen_for + 1, 0)
-    unseen = run.has_anchor & ~seen
-    if not unseen.any():
-        return
-    due = (run.unseen_for <= REACQUIRE_EVERY_FRAME_FOR) | (run.unseen_for % REACQUIRE_EVERY == 0)
-    centre = np.rint(guess)
-    cand = np.flatnonzero(unseen & due & view.inside(centre, run.half + run.search_half))
+    seen, run.unseen_for, unseen, cand = reacquire_due(
+        new_uv, run.wanted, run.has_anchor, run.unseen_for, np.ascontiguousarray(guess, np.float64),
+        REACQUIRE_EVERY_FRAME_FOR, REACQUIRE_EVERY, run.half + run.search_half, view.width, view.height)
     if len(cand) == 0:
         return
+    centre = np.rint(guess)
     offset = pt.block_search(view, centre[cand], run.anchor_raw[cand], run.search_half, run.weights, run.fit_weights,
                              REACQUIRE_PRIOR_PX)
     coarse = centre[cand] + offset

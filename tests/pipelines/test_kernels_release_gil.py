@@ -11,12 +11,14 @@ import pytest
 import pipelines.detection_kernels
 import pipelines.tracking.flow_kernels
 import pipelines.tracking.kernels
+import pipelines.tracking.recover_kernels
 import pipelines.tracking.redetect
 import pipelines.tracking.search_kernels
 import pipelines.tracking.step_kernels
 
 MODULES = [pipelines.detection_kernels, pipelines.tracking.flow_kernels, pipelines.tracking.kernels,
-           pipelines.tracking.redetect, pipelines.tracking.search_kernels, pipelines.tracking.step_kernels]
+           pipelines.tracking.recover_kernels, pipelines.tracking.redetect, pipelines.tracking.search_kernels,
+           pipelines.tracking.step_kernels]
 
 
 def _kernels(module):

@@ -172,3 +172,27 @@ def test_step_start_and_follow_outcome_match_the_numpy_they_replaced():
         ref_st[inside] = st
         assert np.array_equal(uv_o, ref_uv, equal_nan=True) and np.array_equal(st_o, ref_st)
         assert np.array_equal(cf_o, ref_cf) and np.array_equal(cs_o, ref_cs)
+
+
+def test_reacquire_due_matches_the_numpy_it_replaced():
+    from pipelines.tracking.recover_kernels import reacquire_due
+
+    rng = np.random.default_rng(13)
+    for _ in range(200):
+        k = int(rng.integers(1, 40))
+        w, h, reach = 640, 480, 11
+        new_uv = rng.uniform(0, 640, (k, 2))
+        new_uv[rng.random(k) < 0.4] = np.nan
+        wanted, has_anchor = rng.random(k) < 0.9, rng.random(k) < 0.8
+        unseen_for = rng.integers(0, 12, k)
+        guess = rng.uniform(-20, 660, (k, 2))
+        seen, count, unseen, rows = reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, 4, 3, reach, w, h)
+        ref_seen = np.isfinite(new_uv).all(axis=1)
+        ref_count = np.where(wanted & ~ref_seen, unseen_for + 1, 0)
+        ref_unseen = has_anchor & ~ref_seen
+        due = (ref_count <= 4) | (ref_count % 3 == 0)
+        c = np.rint(guess)
+        inside = ((c[:, 0] - reach >= 0) & (c[:, 0] + reach <= w - 1)
+                  & (c[:, 1] - reach >= 0) & (c[:, 1] + reach <= h - 1))
+        assert np.array_equal(seen, ref_seen) and np.array_equal(count, ref_count)
+        assert np.array_equal(unseen, ref_unseen) and np.array_equal(rows, np.flatnonzero(ref_unseen & due & inside))

@@ -1,0 +1,35 @@
+"""The bookkeeping at the head of re-acquisition (:func:`pipelines.tracking.ssd_recover.reacquire`),
+compiled (numba): which markers are unseen this frame, for how long, and which of them are due and
+near enough to the frame's inside to be searched for.  It had been a dozen small numpy operations a
+step (docs/benchmarks.md, tenth round).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, every, reach, width, height):
+    """For K markers after following: ``seen (K,)`` (a finite ``new_uv``), the frames each wanted
+    marker has been unseen (``unseen_for`` + 1, 0 once seen or not wanted), ``unseen (K,)`` (has an
+    anchor, not seen) and the rows to search: unseen, due (unseen at most ``every_for`` frames, or a
+    multiple of ``every``) and with the window of ``reach`` px around the rounded ``guess`` inside
+    the ``width x height`` frame.  Returns seen, unseen_for, unseen, rows."""
+    k = new_uv.shape[0]
+    seen = np.empty(k, np.bool_)
+    count = np.empty(k, np.int64)
+    unseen = np.empty(k, np.bool_)
+    rows = np.empty(k, np.int64)
+    n = 0
+    for m in range(k):
+        seen[m] = np.isfinite(new_uv[m, 0]) and np.isfinite(new_uv[m, 1])
+        count[m] = unseen_for[m] + 1 if wanted[m] and not seen[m] else 0
+        unseen[m] = has_anchor[m] and not seen[m]
+        if unseen[m] and (count[m] <= every_for or count[m] % every == 0):
+            cx, cy = np.rint(guess[m, 0]), np.rint(guess[m, 1])
+            if cx - reach >= 0 and cx + reach <= width - 1 and cy - reach >= 0 and cy + reach <= height - 1:
+                rows[n] = m
+                n += 1
+    return seen, count, unseen, rows[:n].copy()
