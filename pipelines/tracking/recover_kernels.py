@@ -1,7 +1,8 @@
-"""The bookkeeping at the head of re-acquisition (:func:`pipelines.tracking.ssd_recover.reacquire`),
+"""The bookkeeping at the head of re-acquisition and re-detection
+(:func:`pipelines.tracking.ssd_recover.reacquire`, :func:`~pipelines.tracking.ssd_recover.redetect_lost`),
 compiled (numba): which markers are unseen this frame, for how long, and which of them are due and
-near enough to the frame's inside to be searched for.  It had been a dozen small numpy operations a
-step (docs/benchmarks.md, tenth round).
+inside the frame enough to be looked for.  It had been two dozen small numpy operations a step
+(docs/benchmarks.md, tenth round).
 """
 
 from __future__ import annotations
@@ -33,3 +34,32 @@ def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, ever
                 rows[n] = m
                 n += 1
     return seen, count, unseen, rows[:n].copy()
+
+
+@njit(cache=True, nogil=True)
+def redetect_due(new_uv, wanted, guess, unseen_for, steps, every_for, every, reach, width, height):
+    """For K markers after re-acquisition (:func:`pipelines.tracking.ssd_recover.redetect_lost`):
+    ``seen (K,)`` (a finite ``new_uv``), the rows of the lost ones to look for (wanted, unseen, the
+    window of ``reach`` px around the rounded ``guess`` inside the ``width x height`` frame, and due:
+    unseen at most ``every_for`` frames, or on every ``every``-th of the run's ``steps``), and the
+    rows of the other lost ones inside (rivals).  Returns seen, due rows, rival rows."""
+    k = new_uv.shape[0]
+    seen = np.empty(k, np.bool_)
+    due = np.empty(k, np.int64)
+    rivals = np.empty(k, np.int64)
+    n_due = n_rivals = 0
+    phase = steps % every == 0
+    for m in range(k):
+        seen[m] = np.isfinite(new_uv[m, 0]) and np.isfinite(new_uv[m, 1])
+        if not wanted[m] or seen[m]:
+            continue
+        cx, cy = np.rint(guess[m, 0]), np.rint(guess[m, 1])  # NaN or inf: not inside
+        if not (cx - reach >= 0 and cx + reach <= width - 1 and cy - reach >= 0 and cy + reach <= height - 1):
+            continue
+        if unseen_for[m] <= every_for or phase:
+            due[n_due] = m
+            n_due += 1
+        else:
+            rivals[n_rivals] = m
+            n_rivals += 1
+    return seen, due[:n_due].copy(), rivals[:n_rivals].copy()

@@ -11,7 +11,7 @@ import numpy as np
 
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import TrackStatus
-from pipelines.tracking.recover_kernels import reacquire_due
+from pipelines.tracking.recover_kernels import reacquire_due, redetect_due
 from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
 from pipelines.tracking.ssd_params import (
     MIN_CONTRAST_RATIO,
@@ -84,16 +84,12 @@ def redetect_lost(run, gray: np.ndarray, view: pt.FrameView, guess: np.ndarray, 
     look becomes the marker's new anchor.  A marker is looked for every frame for its first
     ``REDETECT_EVERY_FRAME_FOR`` unseen frames, then on every ``REDETECT_EVERY``-th step of the run;
     the lost markers not looked for still count as rivals for a blob."""
-    seen = np.isfinite(new_uv).all(axis=1)
-    lost = run.wanted & ~seen
-    if not lost.any():
+    seen, lost, rival_rows = redetect_due(
+        new_uv, run.wanted, np.ascontiguousarray(guess, np.float64), run.unseen_for, run.steps,
+        REDETECT_EVERY_FRAME_FOR, REDETECT_EVERY, run.half + run.search_half, view.width, view.height)
+    if len(lost) == 0:
         return
-    lost &= view.inside(np.nan_to_num(np.rint(guess), nan=-1e6), run.half + run.search_half)
-    due = lost & ((run.unseen_for <= REDETECT_EVERY_FRAME_FOR) | (run.steps % REDETECT_EVERY == 0))
-    if not due.any():
-        return
-    rivals = guess[lost & ~due]
-    lost = np.flatnonzero(due)
+    rivals = guess[rival_rows]
     margin = LIP_BOX_MARGIN_PX if run.on_a_lip.any() else BOX_MARGIN_PX  # see redetect.py
     found = redetect(gray, guess[lost], new_uv[seen], run.diameter, margin, rivals)
     hit = np.isfinite(found).all(axis=1)

@@ -196,3 +196,27 @@ def test_reacquire_due_matches_the_numpy_it_replaced():
                   & (c[:, 1] - reach >= 0) & (c[:, 1] + reach <= h - 1))
         assert np.array_equal(seen, ref_seen) and np.array_equal(count, ref_count)
         assert np.array_equal(unseen, ref_unseen) and np.array_equal(rows, np.flatnonzero(ref_unseen & due & inside))
+
+
+def test_redetect_due_matches_the_numpy_it_replaced():
+    from pipelines.tracking.recover_kernels import redetect_due
+
+    rng = np.random.default_rng(14)
+    w, h, reach = 640, 480, 11
+    for _ in range(200):
+        k = int(rng.integers(1, 40))
+        new_uv = rng.uniform(0, 640, (k, 2))
+        new_uv[rng.random(k) < 0.4] = np.nan
+        wanted = rng.random(k) < 0.9
+        guess = rng.uniform(-20, 660, (k, 2))
+        guess[rng.random(k) < 0.1] = np.nan
+        unseen_for, steps = rng.integers(0, 12, k), int(rng.integers(1, 30))
+        seen, due_rows, rival_rows = redetect_due(new_uv, wanted, guess, unseen_for, steps, 4, 2, reach, w, h)
+        ref_seen = np.isfinite(new_uv).all(axis=1)
+        c = np.nan_to_num(np.rint(guess), nan=-1e6)
+        inside = ((c[:, 0] - reach >= 0) & (c[:, 0] + reach <= w - 1)
+                  & (c[:, 1] - reach >= 0) & (c[:, 1] + reach <= h - 1))
+        lost = wanted & ~ref_seen & inside
+        due = lost & ((unseen_for <= 4) | (steps % 2 == 0))
+        assert np.array_equal(seen, ref_seen) and np.array_equal(due_rows, np.flatnonzero(due))
+        assert np.array_equal(rival_rows, np.flatnonzero(lost & ~due))
