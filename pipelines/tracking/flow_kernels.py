@@ -17,10 +17,9 @@ def flow_crop(start, guess, reach, step, width, height):
     to the ``width x height`` frame, its origin on the ``step`` px grid.  Returns ``x0, y0, x1, y1`` and
     both point sets relative to the origin as ``calcOpticalFlowPyrLK`` takes them, (N, 1, 2) float32."""
     lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
-    for pts in (start, guess):
-        for k in range(pts.shape[0]):
-            lo_x, hi_x = min(lo_x, pts[k, 0]), max(hi_x, pts[k, 0])
-            lo_y, hi_y = min(lo_y, pts[k, 1]), max(hi_y, pts[k, 1])
+    for k in range(start.shape[0]):  # one loop over both, not over a tuple of them: any layouts compile
+        lo_x, hi_x = min(lo_x, start[k, 0], guess[k, 0]), max(hi_x, start[k, 0], guess[k, 0])
+        lo_y, hi_y = min(lo_y, start[k, 1], guess[k, 1]), max(hi_y, start[k, 1], guess[k, 1])
     x0 = int(max(np.floor(lo_x - reach), 0.0) // step * step)
     y0 = int(max(np.floor(lo_y - reach), 0.0) // step * step)
     x1 = int(min(np.ceil(hi_x + reach), float(width)))
