@@ -337,3 +337,10 @@ def any_within(uv, separation):
             if np.sqrt(du * du + dv * dv) < separation:
                 return True
     return False
+
+
+@njit(cache=True, nogil=True)
+def window_inside(u, v, radius, width, height):
+    """Whether the square window of ``radius`` px around ``(u, v)`` lies in the ``width x height``
+    frame (:meth:`~pipelines.tracking.patches.FrameView.inside`, for one position; False for NaN)."""
+    return (u - radius >= 0) and (u + radius <= width - 1) and (v - radius >= 0) and (v + radius <= height - 1)

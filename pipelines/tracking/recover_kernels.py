@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from pipelines.tracking.kernels import window_inside
+
 
 @njit(cache=True, nogil=True)
 def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, every, reach, width, height):
@@ -29,8 +31,7 @@ def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, ever
         count[m] = unseen_for[m] + 1 if wanted[m] and not seen[m] else 0
         unseen[m] = has_anchor[m] and not seen[m]
         if unseen[m] and (count[m] <= every_for or count[m] % every == 0):
-            cx, cy = np.rint(guess[m, 0]), np.rint(guess[m, 1])
-            if cx - reach >= 0 and cx + reach <= width - 1 and cy - reach >= 0 and cy + reach <= height - 1:
+            if window_inside(np.rint(guess[m, 0]), np.rint(guess[m, 1]), reach, width, height):
                 rows[n] = m
                 n += 1
     return seen, count, unseen, rows[:n].copy()
@@ -53,9 +54,8 @@ def redetect_due(new_uv, wanted, guess, unseen_for, steps, every_for, every, rea
         seen[m] = np.isfinite(new_uv[m, 0]) and np.isfinite(new_uv[m, 1])
         if not wanted[m] or seen[m]:
             continue
-        cx, cy = np.rint(guess[m, 0]), np.rint(guess[m, 1])  # NaN or inf: not inside
-        if not (cx - reach >= 0 and cx + reach <= width - 1 and cy - reach >= 0 and cy + reach <= height - 1):
-            continue
+        if not window_inside(np.rint(guess[m, 0]), np.rint(guess[m, 1]), reach, width, height):
+            continue  # NaN or inf: not inside
         if unseen_for[m] <= every_for or phase:
             due[n_due] = m
             n_due += 1

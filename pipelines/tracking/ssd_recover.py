@@ -44,10 +44,10 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
         REACQUIRE_EVERY_FRAME_FOR, REACQUIRE_EVERY, run.half + run.search_half, view.width, view.height)
     if len(cand) == 0:
         return
-    centre = np.rint(guess)
-    offset = pt.block_search(view, centre[cand], run.anchor_raw[cand], run.search_half, run.weights, run.fit_weights,
+    centre = np.rint(guess[cand])
+    offset = pt.block_search(view, centre, run.anchor_raw[cand], run.search_half, run.weights, run.fit_weights,
                              REACQUIRE_PRIOR_PX)
-    coarse = centre[cand] + offset
+    coarse = centre + offset
     ratio, ring = pt.marker_appearance(view, coarse, run.diameter)  # cheap screen before refining
     keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= run.ring_limit[cand])
     cand, coarse = cand[keep], coarse[keep]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, guided_motion_of, refine_rows, template_model
+from pipelines.tracking.kernels import appearance, guided_motion_of, refine_rows, template_model, window_inside
 from pipelines.tracking.search_kernels import block_offsets
 
 #: :func:`settle`'s verdicts per marker.
@@ -36,13 +36,6 @@ def confidence(residual, contrast_ratio, max_residual, min_ratio, full_ratio):
     both clipped to [0, 1]."""
     q = residual / max_residual
     return _clip01(1.0 - q * q) * _clip01((contrast_ratio - min_ratio) / (full_ratio - min_ratio))
-
-
-@njit(cache=True, nogil=True)
-def _window_inside(u, v, radius, width, height):
-    """Whether the square window of ``radius`` px around ``(u, v)`` lies in the ``width x height``
-    frame (:meth:`~pipelines.tracking.patches.FrameView.inside`; False for NaN)."""
-    return (u - radius >= 0) and (u + radius <= width - 1) and (v - radius >= 0) and (v + radius <= height - 1)
 
 
 @njit(cache=True, nogil=True)
@@ -73,7 +66,7 @@ def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, rea
     take = np.empty(n, np.int64)
     m = 0
     for k in range(n):
-        if _window_inside(np.rint(guess[k, 0]), np.rint(guess[k, 1]), reach, width, height):
+        if window_inside(np.rint(guess[k, 0]), np.rint(guess[k, 1]), reach, width, height):
             take[m] = k
             m += 1
     if m == 0:
@@ -110,7 +103,7 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
     m = 0
     for k in range(n):
         centre[k, 0], centre[k, 1] = np.rint(guess[k, 0]), np.rint(guess[k, 1])
-        if _window_inside(centre[k, 0], centre[k, 1], reach, width, height):
+        if window_inside(centre[k, 0], centre[k, 1], reach, width, height):
             take[m] = k
             m += 1
     inside = take[:m]
@@ -196,7 +189,7 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
     ok = np.empty(n, np.bool_)
     at = np.empty((n, 2))
     for k in range(n):
-        ok[k] = _window_inside(found[k, 0], found[k, 1], half, width, height)
+        ok[k] = window_inside(found[k, 0], found[k, 1], half, width, height)
         at[k, 0], at[k, 1] = (found[k, 0], found[k, 1]) if ok[k] else (0.0, 0.0)
     contrast, ring = appearance(img, at, app_half, centre_i, near_i, ring_i)
     conf = np.empty(n)
