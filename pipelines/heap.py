@@ -15,7 +15,6 @@ Process-wide and set once (:func:`keep_freed_memory`); a no-op where the C libra
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import sys
 
 #: glibc's ``mallopt`` parameters (malloc.h).
@@ -42,9 +41,8 @@ def keep_freed_memory() -> bool:
 def _apply() -> bool:
     if not sys.platform.startswith("linux"):
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
+    try:  # the process's own symbols: the C library it runs on (find_library would run ldconfig, ~2 ms)
+        mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
