@@ -8,6 +8,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipelines.tracking import kernels as kn
 from pipelines.tracking import patches as pt
@@ -117,6 +119,19 @@ def test_sampling_matches_true_bilinear_and_cv2_remap_including_the_border():
     np.testing.assert_allclose(got, ref_bilinear(img, uv, 4), atol=1e-4)
     # OpenCV 5 interpolates float32 images exactly too; only its float32 map coordinates differ
     np.testing.assert_allclose(got, ref_remap(img, uv, 4), atol=2e-3)
+
+
+def test_sampling_is_the_reference_arithmetic_to_the_bit_inside_and_at_the_border():
+    # inside the frame the kernel reads each row's pixels in one run; at the border it clamps its
+    # taps: both must be the same float64 arithmetic as the reference, in the same order
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
+    uv = np.vstack([rng.uniform(6, 73, (300, 2)) * [1, 0.7], rng.uniform(-4, 84, (300, 2)) * [1, 0.72],
+                    [[5.0, 5.0], [74.0, 54.0], [4.999999999999, 30.0], [255.99999999999997, 20.0]]])
+    for half in (4, 5, 8):
+        got = kn.sample_patches(img, uv, half)
+        want = ref_bilinear(img, uv, half).astype(np.float32)
+        np.testing.assert_array_equal(got, want)
 
 
 def test_sampling_a_nan_position_gives_a_nan_patch_and_leaves_the_others():
@@ -236,6 +251,16 @@ def test_appearance_matches_numpy_on_real_and_random_positions(real):
     assert np.median(got_d[:len(uv0)]) > 30 > np.median(got_d[len(uv0):])  # on markers vs beside
     d, f = pt.marker_appearance(view, np.array([[np.nan, 1.0]]), diameter)
     assert np.isnan(d).all() and np.isnan(f).all()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(0, 12), min_size=1, max_size=90), st.data())
+def test_selection_in_place_gives_what_sorting_gives_ties_included(values, data):
+    # appearance's median and ring percentile are selections in scratch arrays, not sorts
+    a = np.array(values, np.float64) / 4.0  # few distinct values: many ties
+    k = data.draw(st.integers(0, len(a) - 1))
+    assert kn.kth_smallest(a.copy(), k) == np.sort(a)[k]
+    assert kn.median_in_place(a.copy()) == np.median(a)
 
 
 def test_guided_motion_matches_numpy():
