@@ -54,11 +54,12 @@ def quick_match(run, view: pt.FrameView, guess_px: np.ndarray, act: np.ndarray) 
     return QuickMatch(done, uv, res)
 
 
-def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: QuickMatch | None = None):
-    """Eq. 1 for the markers ``act (A,)`` seen in the previous frame (+ our refinements), predicted at
-    ``guess (A, 2)`` px.  ``quick``: the fast path already run for them (its settled markers are kept;
-    the others get it again at ``guess`` before the block search).  Returns new uv (A, 2), status (A,),
-    confidence (A,), identity cost (A,)."""
+def follow(run, view: pt.FrameView, prev: pt.FrameView, prev_uv: np.ndarray, guess: np.ndarray, act: np.ndarray,
+           quick: QuickMatch | None = None):
+    """Eq. 1 for the markers ``act (A,)`` seen in the previous frame ``prev`` at ``prev_uv[act]``
+    (+ our refinements), predicted at ``guess (A, 2)`` px in this one, ``view``.  ``quick``: the fast
+    path already run for them (its settled markers are kept; the others get it again at ``guess``
+    before the block search).  Returns new uv (A, 2), status (A,), confidence (A,), identity cost (A,)."""
     o = run.o
     n = len(act)
     fast = o["subpixel"] and o["predict"] and o["drift_control"]  # the anchor aligns at the prediction
@@ -67,7 +68,7 @@ def follow(run, view: pt.FrameView, guess: np.ndarray, act: np.ndarray, quick: Q
     a = run.anchor
     i, found, res, done, tmpl = sk.locate(  # with predict, the prior: of two similar blobs the nearer
         view.img, view.width, view.height, np.ascontiguousarray(guess, np.float64), np.asarray(act, np.int64),
-        run.prev_templates, quick.done, quick.uv_px, quick.residual, fast, a.t0, a.grad_w, a.hinv, a.std,
+        prev.img, prev_uv, quick.done, quick.uv_px, quick.residual, fast, a.t0, a.grad_w, a.hinv, a.std,
         run.unit_fit_weights, run.half, run.search_half, run.search_weights, run.prior_weights,
         float(run.search_half * TRACK_PRIOR_FRACTION), bool(o["predict"]), bool(o["subpixel"]), QUICK_MAX_SHIFT_PX,
         QUICK_MAX_RESIDUAL, pt.REFINE_TOL_PX)

@@ -124,8 +124,7 @@ class Run:
         self.search_weights = pt.search_weights(self.weights, self.half)
         self.prior_weights = np.ascontiguousarray(self.fit_weights, np.float64)
         uv_safe = np.where(s[:, None], self.uv, 0.0)
-        self.prev_templates = view.sample(uv_safe, self.half)
-        self.anchor_raw = self.prev_templates.copy()
+        self.anchor_raw = view.sample(uv_safe, self.half)
         self.anchor = pt.template_model(self.anchor_raw, self.fit_weights)
         contrast, ring = pt.marker_appearance(view, uv_safe, self.diameter)
         self.seed_contrast = np.maximum(contrast, 1e-3)
@@ -141,6 +140,7 @@ class Run:
         o = self.o
         self.steps += 1
         old_uv = self.uv.copy()
+        prev = pt.FrameView(self.prev_gray)
         old_seen, act, guess = sk.step_start(self.uv, self.status, _SEEN, self.vel, self.pred, VELOCITY_DAMPING,
                                              bool(o["predict"]))
         view = pt.FrameView(gray)
@@ -159,7 +159,7 @@ class Run:
         conf = np.zeros(len(self.uv))
         cost = np.full(len(self.uv), np.inf)
         if len(act):
-            uv, st, cf, cs = follow(self, view, guess[act], act, quick)
+            uv, st, cf, cs = follow(self, view, prev, old_uv, guess[act], act, quick)
             new_uv[act], status[act], conf[act], cost[act] = uv, st, cf, cs
         if o["identity_check"] and not all_apart(new_uv, SAME_BLOB_FRACTION * self.diameter):
             keep = resolve_conflicts(new_uv, cost, SAME_BLOB_FRACTION * self.diameter)
@@ -176,9 +176,6 @@ class Run:
             recentre(self, view, new_uv, seen_now)
         self._carry_predictions(new_uv, old_uv, old_seen, status)
         self.uv, self.status, self.conf = new_uv, status, conf
-        if seen_now.any():
-            idx = np.flatnonzero(seen_now)
-            self.prev_templates[idx] = view.sample(new_uv[idx], self.half)
 
     def _lip_prediction(self, old_uv: np.ndarray, old_seen: np.ndarray, guess: np.ndarray, new_uv: np.ndarray,
                         status: np.ndarray, conf: np.ndarray) -> np.ndarray:

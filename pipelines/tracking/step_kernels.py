@@ -16,7 +16,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pipelines.tracking.kernels import appearance, guided_motion_of, refine_rows, template_model, window_inside
+from pipelines.tracking.kernels import (
+    appearance,
+    guided_motion_of,
+    refine_rows,
+    sample_patches,
+    template_model,
+    window_inside,
+)
 from pipelines.tracking.search_kernels import block_offsets
 
 #: :func:`settle`'s verdicts per marker.
@@ -82,7 +89,7 @@ def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, rea
 
 
 @njit(cache=True, nogil=True)
-def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res, fast, a_t0, a_grad_w, a_hinv,
+def locate(img, width, height, guess, rows, prev_img, prev_uv, q_done, q_uv, q_res, fast, a_t0, a_grad_w, a_hinv,
            a_std, w, half, search_half, weights, prior_weights, prior_px, use_prior, subpixel, max_shift,
            max_residual, tol):
     """The search part of following N markers (:func:`pipelines.tracking.ssd_follow.follow`), predicted at
@@ -92,10 +99,13 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
     ``q_done, q_uv, q_res (N, ...)`` is kept where it settled and the fast path (:func:`quick`,
     ``max_shift``, ``max_residual``) is tried again at ``guess`` for the rest; what is still unsettled
     is block-matched (:func:`~pipelines.tracking.search_kernels.block_offsets` of the previous-frame
-    templates ``prev_templates[rows]``, ``weights``, the prior under ``prior_weights`` when
-    ``use_prior``, ``subpixel``).  Returns ``inside (M,)`` (indices into the N), ``found (M, 2)``
-    frame px, ``res (M,)`` (the fast path's residual, 0 for a block match), ``done (M,)`` (settled by
-    the fast path) and the M previous-frame templates (M, P, P)."""
+    templates, ``weights``, the prior under ``prior_weights`` when ``use_prior``, ``subpixel``).
+    A previous-frame template is the patch of the previous frame ``prev_img`` at the marker's position
+    there, ``prev_uv[rows]`` (every followed marker was seen there); only the markers the fast path did
+    not settle need one (eq. 1 and :func:`settle`'s frame-to-frame refinement), so only theirs are
+    sampled, here.  Returns ``inside (M,)`` (indices into the N), ``found (M, 2)`` frame px,
+    ``res (M,)`` (the fast path's residual, 0 for a block match), ``done (M,)`` (settled by the fast
+    path) and the M previous-frame templates (M, P, P) float32 (zero where done: never read)."""
     n = guess.shape[0]
     reach = half + search_half
     centre = np.empty((n, 2))
@@ -107,7 +117,6 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
             take[m] = k
             m += 1
     inside = take[:m]
-    tmpl = prev_templates[rows[inside]]
     found = np.empty((m, 2))
     res = np.zeros(m)
     done = np.zeros(m, np.bool_)
@@ -127,6 +136,10 @@ def locate(img, width, height, guess, rows, prev_templates, q_done, q_uv, q_res,
                     done[j] = True
                     found[j, 0], found[j, 1], res[j] = uv2[jj, 0], uv2[jj, 1], res2[jj]
     search = np.flatnonzero(~done)
+    p = 2 * half + 1
+    tmpl = np.zeros((m, p, p), np.float32)
+    if search.size:
+        tmpl[search] = sample_patches(prev_img, prev_uv[rows[inside[search]]], half)
     if search.size:  # eq. 1: block matching of the previous-frame template over the search block
         cx = np.empty(search.size, np.int64)
         cy = np.empty(search.size, np.int64)
