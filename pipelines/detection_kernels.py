@@ -24,10 +24,11 @@ Compiled on first use and cached on disk (``cache=True``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from pipelines.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _percentile(values, q):
     """``np.percentile(values, q)`` (linear interpolation) of a 1-D float64 array; NaN when empty."""
     n = len(values)
@@ -41,7 +42,7 @@ def _percentile(values, q):
     return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_percentile, line_margin,
                   centroid_level, max_centroid_level):
     """``patch (N, P, P)`` float64 darkness patches centred on candidate peaks (P = 2 half + 1).
@@ -151,7 +152,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
 
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def one_per_blob(uv, reach):
     """Which of the detections ``uv (N, 2)`` (best first) to keep: one within ``reach[i]`` px of an
     earlier kept one (the distance as ``np.linalg.norm`` gives it, ``<``) is the same blob.  (N,) bool."""
@@ -174,21 +175,21 @@ def one_per_blob(uv, reach):
 _TABLE_BYTES = 4 << 20
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _max3(out, a, b, c):
     """``out = max(a, b, c)`` elementwise (1-D uint8 views of one length; a plain loop LLVM vectorizes)."""
     for i in range(out.shape[0]):
         out[i] = max(a[i], max(b[i], c[i]))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _max_into(out, a):
     """``out = max(out, a)`` elementwise (1-D uint8 views of one length)."""
     for i in range(out.shape[0]):
         out[i] = max(out[i], a[i])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _dilate_padded(p, half, r, hmax, out):
     """Grey dilation of ``p (H + 2r, W + 2 hmax) uint8`` (the image, zero around it) by the disc whose
     row ``k`` (offset ``k - r``) spans columns ``-half[k] .. half[k]`` (``half[k] < 0``: none), into
@@ -220,7 +221,7 @@ def _dilate_padded(p, half, r, hmax, out):
                 _max_into(o[lo:hi], tab[h, s:s + hi - lo])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def black_tophat(img, half):
     """``closing(img) - img`` of ``img (H, W) uint8`` with the disc of row half widths ``half (2r + 1,)``
     int64 (see :func:`_dilate_padded`), pixels outside the image ignored, as OpenCV's
@@ -240,7 +241,7 @@ def black_tophat(img, half):
     return (np.uint8(255) - d[r:r + h_, hmax:hmax + w_]) - img
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _hist_median(values, counts):
     """Median of a sample given as sorted ``values`` with ``counts`` (mean of the two middle elements
     for an even sample, as ``np.median``)."""
@@ -251,7 +252,7 @@ def _hist_median(values, counts):
     return (lo + hi) / 2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def robust_sigma(dark):
     """``1.4826 * median(|dark - median(dark)|)`` of ``dark (H, W) uint8`` (any strides), exactly as
     ``np.median`` gives it, from its 256-bin histogram (no sort of the pixels)."""
@@ -265,7 +266,7 @@ def robust_sigma(dark):
     return 1.4826 * _hist_median(dev[order], hist[order])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def peak_candidates(smooth, dilated, dark, thr, x0, y0, x1, y1, points, radius2):
     """The candidates ``(ys, xs)`` in row-major order: pixels of the window ``[y0, y1) x [x0, x1)`` where
     ``smooth (H, W)`` float32 is its own local maximum (``>= dilated``), ``dark (H, W) uint8`` exceeds
@@ -291,7 +292,7 @@ def peak_candidates(smooth, dilated, dark, thr, x0, y0, x1, y1, points, radius2)
     return ys[:m], xs[:m]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def patches_at(dark, ys, xs, half):
     """``(N, P, P)`` float64 patches of ``dark (H, W) uint8`` centred on ``(ys, xs) (N,)``, P = 2 half + 1,
     zero outside the image."""

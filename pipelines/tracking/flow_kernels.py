@@ -7,10 +7,11 @@ they cost ~0.012 ms a call where the numpy cost ~0.038 (docs/benchmarks.md, tent
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from pipelines.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def flow_crop(start, guess, reach, step, width, height):
     """The flow's crop (:meth:`pipelines.tracking.ssd_run.Run._flow_prediction`): the box ``reach`` px
     around the N markers' last positions ``start (N, 2)`` and guesses ``guess (N, 2)`` (finite), clipped
@@ -34,7 +35,7 @@ def flow_crop(start, guess, reach, step, width, height):
     return x0, y0, x1, y1, rel_start, rel_guess
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def flow_result(out, ok, x0, y0, guess, max_correction_px):
     """The flow's predictions (N, 2) frame px from ``calcOpticalFlowPyrLK``'s ``out (N, 1, 2)`` float32
     (relative to the crop's origin ``x0, y0``) and ``ok (N, 1)``: ``guess (N, 2)`` where the flow failed,

@@ -20,10 +20,11 @@ on disk (``cache=True``): later processes, forked build workers included, load t
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from pipelines.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _axis(coord, half, size, i0, i1, frac):
     """Bilinear taps along one axis for the ``P`` samples ``coord + (-half .. half)``: the clamped
     lower / upper pixel indices ``i0, i1 (P,)`` and the upper tap's weight ``frac (P,)``."""
@@ -36,7 +37,7 @@ def _axis(coord, half, size, i0, i1, frac):
         frac[j] = x - lo
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
     """Bilinear patch centred on position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
     position is not finite); ``ix0 .. fy`` are (P,) scratch arrays.  Where the columns' taps are one
@@ -77,7 +78,7 @@ def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
             out[k + c] = (1.0 - ty) * top + ty * bot
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def sample_patches(img, uv, half):
     """(N, P, P) float32 bilinear patches centred on positions ``uv (N, 2)``."""
     n, p = uv.shape[0], 2 * half + 1
@@ -93,7 +94,7 @@ def sample_patches(img, uv, half):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _centre(buf, w):
     """Subtract the weighted mean from ``buf (P*P,)`` in place; return its weighted std."""
     m = 0.0
@@ -106,7 +107,7 @@ def _centre(buf, w):
     return np.sqrt(s)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _ncc_residual(x, sp, t0, st, w):
     """``sqrt(2 (1 - NCC))`` of the zero-mean patch ``x (P*P,)`` (weighted std ``sp``) against the
     zero-mean template ``t0 (P*P,)`` (weighted std ``st``)."""
@@ -117,7 +118,7 @@ def _ncc_residual(x, sp, t0, st, w):
     return np.sqrt(max(2.0 * (1.0 - ncc), 0.0))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def ncc_residuals(patches, t0, w):
     """:func:`_ncc_residual` of each patch ``patches (N, P*P)`` float64 (centred here) against the
     zero-mean template ``t0 (N, P*P)`` under weights ``w (P*P,)``: (N,)."""
@@ -134,7 +135,7 @@ def ncc_residuals(patches, t0, w):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """Inverse-compositional Gauss-Newton translation, gain and offset normalized, per marker.
 
@@ -148,7 +149,7 @@ def refine(img, uv, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     return refine_rows(img, uv, np.arange(n), np.arange(n), t0, grad_w, hinv, std, w, iterations, max_shift, tol)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, iterations, max_shift, tol):
     """:func:`refine` of the starts ``uv[index]`` with the template models of rows ``rows`` of ``t0
     (K, P*P)``, ``grad_w (K, 2, P*P)``, ``hinv (K, 2, 2)``, ``std (K,)`` (read in place, not copied):
@@ -196,7 +197,7 @@ def refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, iterations, max_
     return pos, res
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def template_model(templates, w):
     """Precomputations of :func:`refine` for ``templates (N, P, P)`` under weights ``w (P, P)``
     (summing to 1): ``t0 (N, P, P)``, ``grad (N, 2, P, P)`` (d/du, d/dv: ``np.gradient``), ``hinv
@@ -245,7 +246,7 @@ def template_model(templates, w):
     return t0, grad, hinv, grad_w, std
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _taps(img, rows, cols, ix0, ix1, fx, iy0, iy1, fy, out):
     """The bilinear samples at patch pixels ``(rows[j], cols[j])`` into ``out (J,)`` from the taps of
     :func:`_axis`: the same arithmetic as :func:`_sample_into` for those pixels."""
@@ -257,7 +258,7 @@ def _taps(img, rows, cols, ix0, ix1, fx, iy0, iy1, fy, out):
         out[j] = (1.0 - ty) * top + ty * bot
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def kth_smallest(a, k):
     """The ``k``-th smallest value of ``a (N,)`` float64 (0-based), as ``np.sort(a)[k]`` gives it for
     finite values, by selection in place (``a`` is reordered; no copy, no full sort)."""
@@ -283,7 +284,7 @@ def kth_smallest(a, k):
     return a[k]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def median_in_place(a):
     """``np.median(a)`` of ``a (N,)`` float64 with finite values, N > 0 (the mean of the two middle
     values for an even N), by selection in place (``a`` is reordered)."""
@@ -298,7 +299,7 @@ def median_in_place(a):
     return (lo + hi) / 2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def appearance(img, uv, half, centre_i, near_i, ring_i):
     """Per marker, from one (P, P) patch: the median of the near ring (flat indices ``near_i``) minus
     the mean of the centre disc (``centre_i``), and the fraction of the outer ring (``ring_i``) at
@@ -344,7 +345,7 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
     return darkness, dark_ring
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _guide_mean(disp, order_row, allowed_row, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in
     ``order_row`` / ``allowed_row (K-1,)``: (du, dv, count); (0, 0, 0) without guides."""
@@ -364,7 +365,7 @@ def _guide_mean(disp, order_row, allowed_row, n_guides):
     return du, dv, count
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def guided_motion(disp, order, allowed, n_guides):
     """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in each row
     of ``order (R, K-1)`` / ``allowed (R, K-1)``: motion (R, 2) (0 without guides), counts (R,)."""
@@ -376,7 +377,7 @@ def guided_motion(disp, order, allowed, n_guides):
     return motion, counts
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def guided_motion_of(disp, order, allowed, rows, n_guides):
     """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``,
     read where they are (no copy of those rows): motion (K, 2) and counts (K,), zero for the other
@@ -389,7 +390,7 @@ def guided_motion_of(disp, order, allowed, rows, n_guides):
     return motion, counts
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def any_within(uv, separation):
     """Whether two of the points ``uv (N, 2)`` (finite) lie closer than ``separation``: the distance
     as ``np.linalg.norm`` gives it (``sqrt(du^2 + dv^2)``), so the answer is the table's to the bit."""
@@ -403,7 +404,7 @@ def any_within(uv, separation):
     return False
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def window_inside(u, v, radius, width, height):
     """Whether the square window of ``radius`` px around ``(u, v)`` lies in the ``width x height``
     frame (:meth:`~pipelines.tracking.patches.FrameView.inside`, for one position; False for NaN)."""

@@ -8,12 +8,12 @@ inside the frame enough to be looked for.  It had been two dozen small numpy ope
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pipelines.compiled import kernel
 from pipelines.tracking.kernels import window_inside
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, every, reach, width, height):
     """For K markers after following: ``seen (K,)`` (a finite ``new_uv``), the frames each wanted
     marker has been unseen (``unseen_for`` + 1, 0 once seen or not wanted), ``unseen (K,)`` (has an
@@ -37,7 +37,7 @@ def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, ever
     return seen, count, unseen, rows[:n].copy()
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def redetect_due(new_uv, wanted, guess, unseen_for, steps, every_for, every, reach, width, height):
     """For K markers after re-acquisition (:func:`pipelines.tracking.ssd_recover.redetect_lost`):
     ``seen (K,)`` (a finite ``new_uv``), the rows of the lost ones to look for (wanted, unseen, the

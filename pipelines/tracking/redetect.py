@@ -23,8 +23,8 @@ marker's new anchor (:meth:`pipelines.tracking.ssd_run.Run.step`).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pipelines.compiled import kernel
 from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, SAME_BLOB_FRACTION, detect_around
 
 #: A detection farther than this many marker diameters from the prediction is not the marker (ours).
@@ -84,7 +84,7 @@ def redetect(gray: np.ndarray, guess_px: np.ndarray, seen_px: np.ndarray, diamet
                         REDETECT_GATE_FRACTION * diameter_px, UNIQUE_RATIO, OWNERSHIP)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def assign_blobs(guess, det, seen, rivals, claimed_px, gate_px, unique_ratio, ownership):
     """:func:`redetect`'s choice of a detection for each lost marker.
 

@@ -12,10 +12,11 @@ centres are integer px in it, a template has ``P = 2 * half + 1`` pixels a side,
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from pipelines.compiled import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def ssd_surfaces(img, cx, cy, templates, search_half, weights):
     """Eq. 1: the weighted SSD ``sum w (I - T)^2`` of each template ``templates (N, P, P)`` over the
     integer offsets ``-search_half .. search_half`` around integer ``(cx, cy) (N,)`` in ``img``, whose
@@ -50,7 +51,7 @@ def ssd_surfaces(img, cx, cy, templates, search_half, weights):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def prior_costs(surface, templates, weights, prior_px):
     """:func:`pipelines.tracking.patches.motion_prior`: each SSD surface (N, S, S) divided by its
     template's weighted energy about its weighted mean (at least 1e-6), plus ``(offset / prior_px)^2``."""
@@ -78,7 +79,7 @@ def prior_costs(surface, templates, weights, prior_px):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def block_offsets(img, cx, cy, templates, search_half, weights, prior_weights, prior_px, use_prior, subpixel):
     """The block search in one call: :func:`ssd_surfaces`, the choice of :func:`surface_minimum`
     (among the local minima by :func:`prior_costs` under ``prior_weights`` when ``use_prior``).
@@ -89,7 +90,7 @@ def block_offsets(img, cx, cy, templates, search_half, weights, prior_weights, p
     return offset
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def surface_minimum(surface, cost, use_cost, subpixel):
     """Minimum of each surface (N, S, S): with ``use_cost``, the local minimum of ``surface``
     (``<=`` its 3 x 3 neighbours, edges replicated) of least ``cost`` (N, S, S); else the global

@@ -14,8 +14,8 @@ constant's old value.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pipelines.compiled import kernel
 from pipelines.tracking.kernels import (
     appearance,
     guided_motion_of,
@@ -30,13 +30,13 @@ from pipelines.tracking.search_kernels import block_offsets
 SETTLED, SLID, FADED = 0, 1, 2
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _clip01(x):
     """``np.clip(x, 0, 1)``, NaN kept."""
     return x if x != x else min(max(x, 0.0), 1.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def confidence(residual, contrast_ratio, max_residual, min_ratio, full_ratio):
     """:func:`pipelines.tracking.ssd_params.match_confidence` of one match, the thresholds given:
     ``(1 - (residual / max_residual)^2)`` times the contrast ramp from ``min_ratio`` to ``full_ratio``,
@@ -45,7 +45,7 @@ def confidence(residual, contrast_ratio, max_residual, min_ratio, full_ratio):
     return _clip01(1.0 - q * q) * _clip01((contrast_ratio - min_ratio) / (full_ratio - min_ratio))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol):
     """:func:`~pipelines.tracking.kernels.refine` (4 iterations) of the positions ``uv[index]``
     (frame px) with the template models of rows ``rows`` of ``t0 (K, P, P)``, ``grad_w (K, 2, P*P)``,
@@ -56,7 +56,7 @@ def _refine_rows(img, uv, index, rows, t0, grad_w, hinv, std, w, max_shift, tol)
                        max_shift, tol)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, reach, max_shift,
           max_residual, tol):
     """The tracker's fast path (:func:`pipelines.tracking.ssd_follow.quick_match`) for N markers
@@ -88,7 +88,7 @@ def quick(img, width, height, guess, rows, a_t0, a_grad_w, a_hinv, a_std, w, rea
     return done, uv, res
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def locate(img, width, height, guess, rows, prev_img, prev_uv, q_done, q_uv, q_res, fast, a_t0, a_grad_w, a_hinv,
            a_std, w, half, search_half, weights, prior_weights, prior_px, use_prior, subpixel, max_shift,
            max_residual, tol):
@@ -154,7 +154,7 @@ def locate(img, width, height, guess, rows, prev_img, prev_uv, q_done, q_uv, q_r
     return inside, found, res, done, tmpl
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a_std, tmpl, w,
            half, app_half, centre_i, near_i, ring_i, seed_contrast, ring_lim, drift, occlusion,
            drift_agree, max_residual, fallback, min_ratio, full_ratio, tol):
@@ -220,12 +220,12 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
     return found, res, conf, verdict
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _finite(uv, k):
     return np.isfinite(uv[k, 0]) and np.isfinite(uv[k, 1])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_still):
     """:func:`pipelines.tracking.ssd_run.jumped` of ``disp (K, 2)`` against ``motion (K, 2)`` with
     the thresholds given (diameters; ``min_speed`` px): (K,) bool, False for NaN."""
@@ -243,7 +243,7 @@ def jumped(disp, motion, diameter, max_deviation, max_across, min_speed, max_sti
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _displacement(new_uv, old_uv, old_seen):
     """(K, 2) this frame's displacement of the markers seen in both frames, NaN for the others."""
     k = new_uv.shape[0]
@@ -254,7 +254,7 @@ def _displacement(new_uv, old_uv, old_seen):
     return disp
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed, n_guides,
                    lost_in_conflict, on_a_lip, diameter, min_guides, conflict, lost, max_deviation, max_across,
                    min_speed, max_still):
@@ -290,7 +290,7 @@ def lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_conflict, order, allowed, n_guides,
           min_guides, conflict, damping):
     """The end of a step (:meth:`pipelines.tracking.ssd_run.Run.step`): from the new positions
@@ -334,7 +334,7 @@ def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_confli
     return vel_out, coast_out, pred_out, conflict_out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def follow_outcome(n, inside, found, conf, res, verdict, verdict_status, tracked, lost):
     """:func:`pipelines.tracking.ssd_follow.follow`'s result for its ``n`` markers from
     :func:`settle`'s for the ``inside (M,)`` ones: status ``verdict_status[verdict]`` (``lost`` for
@@ -353,7 +353,7 @@ def follow_outcome(n, inside, found, conf, res, verdict, verdict_status, tracked
     return uv, status, conf_out, cost
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def step_start(uv, status, seen_status, vel, pred, damping, predict):
     """The start of a step (:meth:`pipelines.tracking.ssd_run.Run.step`) for K markers at ``uv (K, 2)``
     with ``status (K,)``: which were seen (a finite position and ``seen_status[status]``), their rows,

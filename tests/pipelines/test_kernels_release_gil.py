@@ -5,20 +5,15 @@ lock after every OpenCV call.  While a kernel held it, that thread waited for th
 OpenCV call: in-run it took ~1.3 ms a frame to decode what takes ~0.6 ms alone, and every hand-over
 cost the tracker a wake-up (docs/benchmarks.md, tenth round)."""
 
+import importlib
+
 import numba
 import pytest
 
-import pipelines.detection_kernels
-import pipelines.tracking.flow_kernels
-import pipelines.tracking.kernels
-import pipelines.tracking.recover_kernels
-import pipelines.tracking.redetect
-import pipelines.tracking.search_kernels
-import pipelines.tracking.step_kernels
+from pipelines.compiled import KERNEL_MODULES
 
-MODULES = [pipelines.detection_kernels, pipelines.tracking.flow_kernels, pipelines.tracking.kernels,
-           pipelines.tracking.recover_kernels, pipelines.tracking.redetect, pipelines.tracking.search_kernels,
-           pipelines.tracking.step_kernels]
+MODULES = [importlib.import_module("pipelines." + name.removesuffix(".py").replace("/", "."))
+           for name in KERNEL_MODULES]
 
 
 def _kernels(module):
