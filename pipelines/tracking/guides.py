@@ -61,18 +61,10 @@ def guide_order(seed_uv_px: np.ndarray, guide_groups: np.ndarray) -> tuple[np.nd
 
     ``seed_uv_px (K, 2)`` start positions, px (NaN = no seed); ``guide_groups (K,)``.  Returns
     ``order (K, K-1)`` marker indices and ``allowed (K, K-1)`` bool: seeded and in a group that may
-    guide this marker (same group, or any marker for ``ANY_GROUP``)."""
-    seed = np.asarray(seed_uv_px, float)
-    k = len(seed)
-    has = np.isfinite(seed).all(axis=1)
-    s = np.where(has[:, None], seed, 0.0)
-    d = np.linalg.norm(s[:, None] - s[None], axis=-1)
-    g = np.asarray(guide_groups)
-    ok = has[:, None] & has[None] & ((g[:, None] == ANY_GROUP) | (g[:, None] == g[None]))
-    np.fill_diagonal(ok, False)
-    d = np.where(ok, d, np.inf)
-    order = np.argsort(d, axis=1, kind="stable")[:, : max(k - 1, 0)]
-    return order, np.take_along_axis(ok, order, axis=1)
+    guide this marker (same group, or any marker for ``ANY_GROUP``).  Compiled:
+    :func:`pipelines.tracking.kernels.guide_table`."""
+    seed = np.ascontiguousarray(seed_uv_px, np.float64).reshape(-1, 2)
+    return kernels.guide_table(seed, np.ascontiguousarray(guide_groups, np.int64), ANY_GROUP)
 
 
 def guided_motion(disp_px: np.ndarray, order: np.ndarray, allowed: np.ndarray,

@@ -89,8 +89,9 @@ def sample_patches(img, uv, half):
     fx, fy = np.empty(p), np.empty(p)
     for i in range(n):
         _sample_into(img, uv[i, 0], uv[i, 1], half, ix0, ix1, fx, iy0, iy1, fy, buf)
-        for k in range(p * p):
-            out[i, k // p, k % p] = buf[k]
+        for r in range(p):
+            for c in range(p):
+                out[i, r, c] = buf[r * p + c]
     return out
 
 
@@ -343,6 +344,36 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
                 count += 1
         dark_ring[i] = count / ring_i.size
     return darkness, dark_ring
+
+
+@kernel
+def guide_table(seed, groups, any_group):
+    """:func:`pipelines.tracking.guides.guide_order` for ``seed (K, 2)`` px (NaN rows: no seed) and
+    ``groups (K,)``: per marker the others by distance on the seed (``sqrt(du^2 + dv^2)``, as
+    ``np.linalg.norm`` gives it), those that may not guide it (unseeded, another group unless its
+    group is ``any_group``, itself) last, ties in index order (a stable sort, as ``np.argsort(...,
+    kind="stable")`` orders them); the first K-1.  Returns order (K, K-1) int64, allowed (K, K-1)."""
+    k = seed.shape[0]
+    cols = max(k - 1, 0)
+    order = np.empty((k, cols), np.int64)
+    allowed = np.empty((k, cols), np.bool_)
+    has = np.empty(k, np.bool_)
+    for m in range(k):
+        has[m] = np.isfinite(seed[m, 0]) and np.isfinite(seed[m, 1])
+    d = np.empty(k)
+    ok = np.empty(k, np.bool_)
+    for m in range(k):
+        um, vm = (seed[m, 0], seed[m, 1]) if has[m] else (0.0, 0.0)
+        for j in range(k):
+            uj, vj = (seed[j, 0], seed[j, 1]) if has[j] else (0.0, 0.0)
+            du, dv = um - uj, vm - vj
+            ok[j] = has[m] and has[j] and j != m and (groups[m] == any_group or groups[m] == groups[j])
+            d[j] = np.sqrt(du * du + dv * dv) if ok[j] else np.inf
+        sorted_j = np.argsort(d, kind="mergesort")
+        for c in range(cols):
+            order[m, c] = sorted_j[c]
+            allowed[m, c] = ok[sorted_j[c]]
+    return order, allowed
 
 
 @kernel

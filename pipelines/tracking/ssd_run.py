@@ -91,8 +91,8 @@ class Run:
         self.wanted = self.has_seed | self.expected
         self.uv = uv0.copy() if self.o["subpixel"] else np.rint(uv0)
         k = len(uv0)
-        self.status = np.select([self.has_seed, self.expected], [TrackStatus.SEED, TrackStatus.OCCLUDED],
-                                TrackStatus.NONE).astype(np.uint8)
+        self.status = np.where(self.has_seed, TrackStatus.SEED,
+                               np.where(self.expected, TrackStatus.OCCLUDED, TrackStatus.NONE)).astype(np.uint8)
         self.conf = self.has_seed.astype(np.float64)
         self.vel = np.zeros((k, 2))
         self.coast_vel = np.zeros((k, 2))  # an unseen marker's own (damped) velocity

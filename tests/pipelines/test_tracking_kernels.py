@@ -263,6 +263,32 @@ def test_selection_in_place_gives_what_sorting_gives_ties_included(values, data)
     assert kn.median_in_place(a.copy()) == np.median(a)
 
 
+def ref_guide_order(seed, groups):
+    """The numpy guide_order the kernel replaced."""
+    k = len(seed)
+    has = np.isfinite(seed).all(axis=1)
+    s = np.where(has[:, None], seed, 0.0)
+    d = np.linalg.norm(s[:, None] - s[None], axis=-1)
+    ok = has[:, None] & has[None] & ((groups[:, None] == 0) | (groups[:, None] == groups[None]))
+    np.fill_diagonal(ok, False)
+    d = np.where(ok, d, np.inf)
+    order = np.argsort(d, axis=1, kind="stable")[:, : max(k - 1, 0)]
+    return order, np.take_along_axis(ok, order, axis=1)
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_guide_order_is_the_numpy_table_ties_and_unseeded_markers_included(seed):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 50))
+    uv = rng.integers(0, 8, (k, 2)).astype(float) * 2.5  # a coarse grid: many equal distances
+    uv[rng.random(k) < 0.15] = np.nan
+    groups = rng.integers(0, 3, k)
+    order, allowed = guide_order(uv, groups)
+    want_order, want_allowed = ref_guide_order(uv, groups)
+    np.testing.assert_array_equal(order, want_order)
+    np.testing.assert_array_equal(allowed, want_allowed)
+
+
 def test_guided_motion_matches_numpy():
     rng = np.random.default_rng(9)
     seed = rng.uniform(0, 100, (30, 2))
