@@ -28,6 +28,7 @@ import numba
 #: (tests/pipelines/test_compiled.py checks that every module using :func:`kernel` is listed).
 KERNEL_MODULES = (
     "detection_kernels.py",
+    "order_stats.py",
     "tracking/flow_kernels.py",
     "tracking/kernels.py",
     "tracking/recover_kernels.py",

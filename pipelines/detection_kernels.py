@@ -26,31 +26,23 @@ from __future__ import annotations
 import numpy as np
 
 from pipelines.compiled import kernel
-
-
-@kernel
-def _percentile(values, q):
-    """``np.percentile(values, q)`` (linear interpolation) of a 1-D float64 array; NaN when empty."""
-    n = len(values)
-    if n == 0:
-        return np.nan
-    v = np.sort(values)
-    at = (n - 1) * (q / 100.0)
-    lo = int(np.floor(at))
-    hi = min(lo + 1, n - 1)
-    a, b, t = v[lo], v[hi], at - lo
-    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
+from pipelines.order_stats import percentile_in_place
 
 
 @kernel
 def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_percentile, line_margin,
                   centroid_level, max_centroid_level):
     """``patch (N, P, P)`` float64 darkness patches centred on candidate peaks (P = 2 half + 1).
-    Returns ``(N, 6)`` float64 columns peak, diameter, ratio, ring, du, dv (see the module doc)."""
+    Returns ``(N, 6)`` float64 columns peak, diameter, ratio, ring, du, dv (see the module doc).
+
+    The blob's moments are summed while it grows (sums of integers: exact in any order); the ring is
+    read from the pixels ordered by distance (its percentile and count do not depend on the order);
+    the centroid's float sums keep the row-major order, over the box around its disc only."""
     n, p = patch.shape[0], patch.shape[1]
     out = np.empty((n, 6))
     blob = np.zeros((p, p), np.bool_)
     seen = np.zeros((p, p), np.bool_)
+    grown = np.zeros((p, p), np.bool_)  # the blob's 3 x 3 dilation
     frontier = np.empty((p * p, 2), np.int64)
     nxt = np.empty((p * p, 2), np.int64)
     ring_vals = np.empty(p * p)
@@ -67,12 +59,17 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         thr = shape_level * peak
         blob[:, :] = False
         seen[:, :] = False
+        grown[:, :] = False
+        area = 0.0
+        sx = sy = sxx_ = syy_ = sxy_ = 0.0
         # layered growth from the centre through the pixels at the level within reach
         nf = 1
         frontier[0, 0], frontier[0, 1] = half, half
         seen[half, half] = True
         if x[half, half] >= thr:
-            blob[half, half] = True
+            nxt[0, 0], nxt[0, 1] = half, half
+            _add_pixel(blob, grown, half, half, p)
+            area += 1.0
         for _ in range(steps):
             nn = 0
             for f in range(nf):
@@ -84,25 +81,20 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
                             continue
                         if x[r, c] >= thr and dist[r, c] <= reach_px:
                             seen[r, c] = True
-                            blob[r, c] = True
+                            _add_pixel(blob, grown, r, c, p)
+                            dx, dy = c - half, r - half
+                            area += 1.0
+                            sx += dx
+                            sy += dy
+                            sxx_ += dx * dx
+                            syy_ += dy * dy
+                            sxy_ += dx * dy
                             nxt[nn, 0], nxt[nn, 1] = r, c
                             nn += 1
             if nn == 0:
                 break
             frontier[:nn] = nxt[:nn]
             nf = nn
-        area = 0.0
-        sx = sy = sxx_ = syy_ = sxy_ = 0.0
-        for r in range(p):
-            for c in range(p):
-                if blob[r, c]:
-                    dx, dy = c - half, r - half
-                    area += 1.0
-                    sx += dx
-                    sy += dy
-                    sxx_ += dx * dx
-                    syy_ += dy * dy
-                    sxy_ += dx * dy
         m = max(area, 1.0)
         mx, my = sx / m, sy / m
         sxx = sxx_ / m - mx * mx + 1.0 / 12.0
@@ -115,31 +107,39 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         r_out = min(0.75 * diameter + 1.0, half - 0.5)
         n_ring = 0
         n_dark = 0
-        for r in range(p):
-            for c in range(p):
+        level = ring_level * peak
+        for r in range(p):  # per row the ring's columns lie in one or two short runs: test only those
+            dy = r - half
+            out_r = (r_out + 0.5) ** 2 - dy * dy
+            if out_r < -1.0:
+                continue
+            c_out = int(np.ceil(np.sqrt(max(out_r, 0.0)))) + 1
+            c_in = int(np.floor(np.sqrt(max((r_out - 0.5) ** 2 - dy * dy, 0.0)))) - 1
+            lo_a, hi_a = max(half - c_out, 0), half - c_in
+            lo_b, hi_b = half + c_in, min(half + c_out, p - 1)
+            if hi_a >= lo_b:  # the runs meet: one run
+                hi_a, lo_b = hi_b, hi_b + 1
+            for c in range(lo_a, hi_a + 1):
                 if abs(dist[r, c] - r_out) <= 0.5:
                     ring_vals[n_ring] = x[r, c]
                     n_ring += 1
-                    if x[r, c] >= ring_level * peak:
-                        n_dark += 1
+                    n_dark += x[r, c] >= level
+            for c in range(lo_b, hi_b + 1):
+                if abs(dist[r, c] - r_out) <= 0.5:
+                    ring_vals[n_ring] = x[r, c]
+                    n_ring += 1
+                    n_dark += x[r, c] >= level
         ring = n_dark / max(n_ring, 1)
-        ring_dark = _percentile(ring_vals[:n_ring], ring_percentile)
+        ring_dark = percentile_in_place(ring_vals[:n_ring], ring_percentile)
         start = max(centroid_level, ring_dark / max(peak, 1e-9) + line_margin)
         start = min(max(start, centroid_level), max_centroid_level)
         base = start * peak
         near_r = diameter / 2.0 + 1.5
+        reach = min(int(np.floor(near_r)), half)
         sw = su = sv = 0.0
-        for r in range(p):
-            for c in range(p):
-                if dist[r, c] > near_r:
-                    continue
-                grown = False  # in the blob's 3 x 3 dilation
-                for dr in range(-1, 2):
-                    for dc in range(-1, 2):
-                        rr, cc = r + dr, c + dc
-                        if 0 <= rr < p and 0 <= cc < p and blob[rr, cc]:
-                            grown = True
-                if not grown:
+        for r in range(half - reach, half + reach + 1):
+            for c in range(half - reach, half + reach + 1):
+                if dist[r, c] > near_r or not grown[r, c]:
                     continue
                 wgt = max(x[r, c] - base, 0.0)
                 sw += wgt
@@ -150,6 +150,14 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         out[i, 4], out[i, 5] = su / sw, sv / sw
     return out
 
+
+@kernel
+def _add_pixel(blob, grown, r, c, p):
+    """Pixel ``(r, c)`` joins the blob; its 3 x 3 neighbourhood (inside the ``p x p`` patch) the dilation."""
+    blob[r, c] = True
+    for rr in range(max(r - 1, 0), min(r + 2, p)):
+        for cc in range(max(c - 1, 0), min(c + 2, p)):
+            grown[rr, cc] = True
 
 
 @kernel

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipelines.compiled import kernel
+from pipelines.order_stats import kth_smallest, median_in_place
 
 
 @kernel
@@ -257,47 +258,6 @@ def _taps(img, rows, cols, ix0, ix1, fx, iy0, iy1, fy, out):
         top = (1.0 - tx) * img[a, ix0[c]] + tx * img[a, ix1[c]]
         bot = (1.0 - tx) * img[b, ix0[c]] + tx * img[b, ix1[c]]
         out[j] = (1.0 - ty) * top + ty * bot
-
-
-@kernel
-def kth_smallest(a, k):
-    """The ``k``-th smallest value of ``a (N,)`` float64 (0-based), as ``np.sort(a)[k]`` gives it for
-    finite values, by selection in place (``a`` is reordered; no copy, no full sort)."""
-    lo, hi = 0, a.size - 1
-    while hi > lo:
-        pivot = a[(lo + hi) >> 1]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
-    return a[k]
-
-
-@kernel
-def median_in_place(a):
-    """``np.median(a)`` of ``a (N,)`` float64 with finite values, N > 0 (the mean of the two middle
-    values for an even N), by selection in place (``a`` is reordered)."""
-    n = a.size
-    mid = n >> 1
-    if n & 1:
-        return kth_smallest(a, mid)
-    lo = kth_smallest(a, mid - 1)
-    hi = a[mid]  # after the selection every value from mid on is >= lo: the next order statistic is their least
-    for j in range(mid + 1, n):
-        hi = min(hi, a[j])
-    return (lo + hi) / 2
 
 
 @kernel

@@ -26,8 +26,8 @@ def patches_at_peaks(gray: np.ndarray, limit: int = 400) -> np.ndarray:
     return win[ys[:limit], xs[:limit]].astype(np.float64)
 
 
-def assert_same(patch: np.ndarray) -> None:
-    got, want = _measure(patch, HALF, DEFAULT_MAX_DIAMETER_PX), reference_measure(patch, HALF, DEFAULT_MAX_DIAMETER_PX)
+def assert_same(patch: np.ndarray, half: int = HALF, max_diameter_px: float = DEFAULT_MAX_DIAMETER_PX) -> None:
+    got, want = _measure(patch, half, max_diameter_px), reference_measure(patch, half, max_diameter_px)
     for key in want:
         np.testing.assert_allclose(got[key], want[key], rtol=1e-9, atol=1e-9, err_msg=key)
 
@@ -42,10 +42,12 @@ def test_kernel_equals_the_numpy_measure_on_a_real_frame(cam):
     assert_same(patch)
 
 
-def test_kernel_equals_the_numpy_measure_on_random_blobs_and_noise():
+@pytest.mark.parametrize("max_diameter_px", [6.0, DEFAULT_MAX_DIAMETER_PX, 20.0])
+def test_kernel_equals_the_numpy_measure_on_random_blobs_and_noise(max_diameter_px):
+    half = int(np.ceil(max_diameter_px * 0.75)) + 2
     rng = np.random.default_rng(7)
-    p = 2 * HALF + 1
-    yy, xx = np.mgrid[:p, :p] - HALF
+    p = 2 * half + 1
+    yy, xx = np.mgrid[:p, :p] - half
     out = []
     for _ in range(200):  # off-centre ellipses of any size on noise, some touching a dark line
         cx, cy = rng.uniform(-2, 2, 2)
@@ -54,4 +56,4 @@ def test_kernel_equals_the_numpy_measure_on_random_blobs_and_noise():
         line = 60 * (np.abs(yy - rng.uniform(-8, 8)) < rng.uniform(0, 2)) * (rng.random() < 0.5)
         out.append(np.clip(blob + line + rng.normal(0, 3, (p, p)), 0, 255))
     out.append(np.zeros((p, p)))  # flat: an empty blob (the centre is at the level of a zero peak)
-    assert_same(np.stack(out))
+    assert_same(np.stack(out), half, max_diameter_px)

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipelines.order_stats import kth_smallest, median_in_place, percentile_in_place
 from pipelines.tracking import kernels as kn
 from pipelines.tracking import patches as pt
 from pipelines.tracking.guides import guide_order, guided_motion
@@ -259,8 +260,10 @@ def test_selection_in_place_gives_what_sorting_gives_ties_included(values, data)
     # appearance's median and ring percentile are selections in scratch arrays, not sorts
     a = np.array(values, np.float64) / 4.0  # few distinct values: many ties
     k = data.draw(st.integers(0, len(a) - 1))
-    assert kn.kth_smallest(a.copy(), k) == np.sort(a)[k]
-    assert kn.median_in_place(a.copy()) == np.median(a)
+    assert kth_smallest(a.copy(), k) == np.sort(a)[k]
+    assert median_in_place(a.copy()) == np.median(a)
+    q = data.draw(st.floats(0, 100))
+    assert percentile_in_place(a.copy(), q) == np.percentile(a, q)
 
 
 def ref_guide_order(seed, groups):
