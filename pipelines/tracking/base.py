@@ -172,17 +172,48 @@ def in_video_pixels(track: Track2D, scale: WorkingScale) -> Track2D:
     return track
 
 
-def open_forward(video_path: str | Path, start_frame: int, direction: int) -> Iterator[np.ndarray] | None:
+@dataclass
+class ForwardFrames:
+    """A forward run's frames from its start: the ``first`` gray frame (None: the video has none) and
+    the ``rest``, already decoding in a background thread (:mod:`pipelines.read_ahead`)."""
+
+    first: np.ndarray | None
+    rest: Iterator[np.ndarray]
+
+    def close(self) -> None:
+        """Stop the decoding (after the frame in hand) and release the capture."""
+        close = getattr(self.rest, "close", None)
+        if close is not None:
+            close()
+
+
+def open_forward(video_path: str | Path, start_frame: int, direction: int) -> ForwardFrames | None:
     """For a run forward from frame 0, the video's gray frames from the one open that also probes it
     (:func:`pipelines.video.stream_video`: :func:`check_request` then finds the probe remembered), for
-    :func:`stream_frames`; None for any other run.  Call it before :func:`check_request`."""
+    :func:`stream_frames`; None for any other run.  Call it before :func:`check_request`: the frames
+    after the first start decoding now, while the run checks its request and sets itself up (~0.3 ms
+    a video; an error in the stream is still raised where the stream breaks)."""
     if start_frame == 0 and direction == 1:
-        return stream_video(video_path, decoder_threads=FORWARD_DECODER_THREADS)[1]
+        frames = stream_video(video_path, decoder_threads=FORWARD_DECODER_THREADS)[1]
+        return _ahead(frames)
     return None
 
 
+def _ahead(frames: Iterator[np.ndarray]) -> ForwardFrames:
+    """The first of ``frames`` here, the rest decoded by a background thread from now on."""
+    try:
+        first = next(frames, None)
+    except BaseException:
+        frames.close()
+        raise
+    if first is None:
+        frames.close()
+        return ForwardFrames(None, iter(()))
+    return ForwardFrames(first, read_ahead(frames))
+
+
 def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScale | None = None,
-                  source: Iterator[np.ndarray] | None = None) -> Iterator[tuple[int, np.ndarray]]:
+                  source: ForwardFrames | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
     (None: as recorded).  Forward streams from ``source`` when given (the video's frames from
     ``frames.start``: :func:`open_forward`), decoded by a background thread a few frames ahead
@@ -194,18 +225,15 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     idx = frames.indices
     if frames.direction > 0:
         if source is None:
-            source = iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS)
-        frames_left = _first(source, len(idx))
-        first = next(frames_left, None)  # here, not through the thread: the run seeds on it at once
-        if first is None:
-            return
-        ahead = read_ahead(frames_left)  # the next frames decode while the start frame is worked on
+            source = _ahead(iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS))
         try:
-            yield idx[0], shrink(first)
-            for i, gray in enumerate(ahead, 1):
+            if source.first is None:
+                return
+            yield idx[0], shrink(source.first)
+            for i, gray in enumerate(islice(source.rest, len(idx) - 1), 1):
                 yield idx[0] + i, shrink(gray)
         finally:
-            ahead.close()  # a run that stops early stops the decoding and lets the capture go now
+            source.close()  # a run that stops early stops the decoding and lets the capture go now
         return
     hi = idx[0]
     lo_end = idx[-1]
@@ -217,12 +245,3 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
         for i in range(len(chunk) - 1, -1, -1):
             yield lo + i, chunk[i]
         hi = lo - 1
-
-
-def _first(reader: Iterator[np.ndarray], count: int) -> Iterator[np.ndarray]:
-    """The first ``count`` frames of ``reader``; ``reader`` is closed (its capture released) when this
-    ends or is closed."""
-    try:
-        yield from islice(reader, count)
-    finally:
-        reader.close()
