@@ -9,7 +9,8 @@ worker pool no longer spun on that core (:mod:`pipelines.cv_threads`; docs/bench
 round).  The thread needs Python's lock after each OpenCV call, so the tracker's compiled kernels
 release it while they run (``nogil``, held by tests/pipelines/test_kernels_release_gil.py): while
 they held it, the thread decoded at the steps' pace (tenth round).  Memory stays bounded: at most
-``READ_AHEAD_FRAMES`` frames wait in the queue.
+``READ_AHEAD_FRAMES`` frames wait in the queue; a full queue lets its producer sleep until it is down
+to half, so the tracker wakes it once every few frames, not at every one.
 
 The frames and their order are exactly those of the source iterator; an error raised while
 producing them is raised to the caller at the point of the stream where it happened.
@@ -17,9 +18,9 @@ producing them is raised to the caller at the point of the stream where it happe
 
 from __future__ import annotations
 
-import queue
 import sys
 import threading
+from collections import deque
 from collections.abc import Iterator
 from typing import TypeVar
 
@@ -27,8 +28,12 @@ from pipelines.heap import keep_freed_memory
 
 T = TypeVar("T")
 
-#: Frames decoded ahead at most (memory: this many frames wait; 4 covers a step's jitter).
-READ_AHEAD_FRAMES = 4
+#: Frames decoded ahead at most (memory: this many frames wait).  A producer that filled the queue
+#: sleeps until it is down to half of this (a low-water mark): waking a thread costs ~5-30 us on this
+#: VM, and a producer woken by every frame taken (a plain bounded queue, 4 deep) made the tracker's
+#: median wait for a frame ~30 us; woken once every four frames, ~7 us (docs/benchmarks.md, eleventh
+#: round).
+READ_AHEAD_FRAMES = 8
 _END = object()
 
 
@@ -37,31 +42,79 @@ class _Failed:
         self.error = error
 
 
-def read_ahead(items: Iterator[T], depth: int = READ_AHEAD_FRAMES) -> ReadAhead[T]:
-    """What ``items`` yields, in order, produced by a background thread at most ``depth`` items ahead;
-    the thread starts now, so the first items are being made while the caller still works on
-    something else.  ``items`` runs (and is closed, when it is a generator) in that thread only;
-    :meth:`ReadAhead.close` stops the thread after the item it is producing."""
-    return ReadAhead(items, depth)
+def read_ahead(items: Iterator[T], depth: int = READ_AHEAD_FRAMES, resume_at: int | None = None) -> ReadAhead[T]:
+    """What ``items`` yields, in order, produced by a background thread at most ``depth`` items ahead
+    (once it is that far ahead it waits until only ``resume_at`` are left: default half of ``depth``,
+    at least 1 fewer); the thread starts now, so the first items are being made while the caller
+    still works on something else.  ``items`` runs (and is closed, when it is a generator) in that
+    thread only; :meth:`ReadAhead.close` stops the thread after the item it is producing."""
+    return ReadAhead(items, depth, depth // 2 if resume_at is None else resume_at)
+
+
+class _Buffer:
+    """The items between the two threads: a deque under one condition, with the producer's
+    low-water mark (see :data:`READ_AHEAD_FRAMES`)."""
+
+    def __init__(self, depth: int, resume_at: int):
+        self.items: deque = deque()
+        self.depth = max(int(depth), 1)
+        self.resume_at = min(max(int(resume_at), 0), self.depth - 1)
+        self.cond = threading.Condition(threading.Lock())
+        self.producer_waits = False
+        self.consumer_waits = False
+        self.stopped = False
+        self.producer_sleeps = 0  # times the producer found the queue full (tests, diagnostics)
+
+    def put(self, item) -> bool:
+        """Add ``item`` (waiting while full); False when stopped instead."""
+        with self.cond:
+            if len(self.items) >= self.depth:
+                self.producer_sleeps += 1
+                self.producer_waits = True
+                while len(self.items) > self.resume_at and not self.stopped:
+                    self.cond.wait()
+                self.producer_waits = False
+            if self.stopped:
+                return False
+            self.items.append(item)
+            if self.consumer_waits:
+                self.cond.notify_all()
+            return True
+
+    def get(self):
+        with self.cond:
+            while not self.items:
+                self.consumer_waits = True
+                self.cond.wait()
+            self.consumer_waits = False
+            item = self.items.popleft()
+            if self.producer_waits and len(self.items) <= self.resume_at:
+                self.cond.notify_all()
+            return item
+
+    def stop(self) -> None:
+        with self.cond:
+            self.stopped = True
+            self.items.clear()
+            self.cond.notify_all()
 
 
 class ReadAhead(Iterator[T]):
     """The iterator :func:`read_ahead` returns (see there)."""
 
-    def __init__(self, items: Iterator[T], depth: int):
+    def __init__(self, items: Iterator[T], depth: int, resume_at: int):
         keep_freed_memory()  # items made in one thread and freed in another (pipelines.heap)
-        self._out: queue.Queue = queue.Queue(maxsize=depth)
-        self._stop = threading.Event()
+        self._out = _Buffer(depth, resume_at)
         self._done = False
-        self._worker = threading.Thread(target=_produce, args=(items, self._out, self._stop), name="read-ahead",
-                                        daemon=True)  # holds the queue, not this iterator: dropped, it closes
+        self._worker = threading.Thread(target=_produce, args=(items, self._out), name="read-ahead",
+                                        daemon=True)  # holds the buffer, not this iterator: dropped, it closes
         self._worker.start()
 
     def __del__(self) -> None:
         if not hasattr(self, "_worker"):  # its thread never started
             return
         if sys.is_finalizing():  # daemon threads no longer run: waiting for one would never end
-            self._stop.set()
+            self._out.stopped = True
             return
         self.close()
 
@@ -80,22 +133,15 @@ class ReadAhead(Iterator[T]):
     def close(self) -> None:
         """Stop the thread (after the item it is producing) and wait for it: ``items`` is closed then."""
         self._done = True
-        self._stop.set()
-        while self._worker.is_alive():  # free a producer blocked on a full queue, then let it finish
-            try:
-                while True:
-                    self._out.get_nowait()
-            except queue.Empty:
-                pass
-            self._worker.join(0.01)
+        self._out.stop()
+        self._worker.join()
 
 
-def _produce(items: Iterator, out: queue.Queue, stop: threading.Event) -> None:
-    """The thread of a :class:`ReadAhead`: ``items`` into ``out`` until they end or ``stop`` is set."""
+def _produce(items: Iterator, out: _Buffer) -> None:
+    """The thread of a :class:`ReadAhead`: ``items`` into ``out`` until they end or ``out`` is stopped."""
     try:
         for item in items:
-            out.put(item)
-            if stop.is_set():
+            if not out.put(item):
                 return
         out.put(_END)
     except BaseException as error:  # handed to the consumer, raised there

@@ -47,6 +47,41 @@ def test_the_producer_stays_at_most_depth_ahead():
     assert list(stream) == list(range(1, 50))
 
 
+def test_a_full_queue_lets_its_producer_sleep_until_half_of_it_is_taken():
+    # waking a thread costs tens of microseconds here: a producer woken by every item taken made the
+    # tracker wait ~30 us a frame; with the low-water mark it is woken once every depth // 2 items
+    stream = read_ahead(iter(range(200)), depth=8)
+    got = []
+    for x in stream:
+        got.append(x)
+        time.sleep(0.0005)  # a consumer slower than its producer: the queue is full most of the time
+    assert got == list(range(200))
+    assert 1 <= stream._out.producer_sleeps <= 200 // 4 + 1
+
+
+def test_the_producer_resumes_only_below_the_low_water_mark():
+    seen, box = [], []
+
+    def source():
+        while not box:  # the stream is being made
+            time.sleep(0.001)
+        for i in range(60):
+            seen.append(len(box[0]._out.items))  # what is queued when the producer makes the next item
+            yield i
+
+    stream = read_ahead(source(), depth=6, resume_at=2)
+    box.append(stream)
+    time.sleep(0.1)  # fills to 6 and sleeps
+    for _ in range(3):  # 3 left: above the mark, the producer sleeps on
+        next(stream)
+    time.sleep(0.1)
+    assert len(seen) == 7  # the six queued and the seventh it holds, waiting for room
+    next(stream)  # 2 left: it wakes and fills up again
+    time.sleep(0.1)
+    assert len(seen) == 11 and seen[7:] == [3, 4, 5, 6]  # woken at 2, it queued the held one first
+    assert list(stream) == list(range(4, 60))
+
+
 def test_closing_early_stops_the_thread_and_closes_the_source_there():
     closed_in = []
 
