@@ -39,10 +39,11 @@ import numpy as np
 from db.errors import InputError
 from pipelines.detection_kernels import (
     black_tophat,
+    measurable,
     measure_blobs,
-    one_per_blob,
     patches_at,
     peak_candidates,
+    ranked_detections,
     robust_sigma,
 )
 
@@ -173,7 +174,7 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     ``near_px (N, 2)`` (NaN rows ignored) with ``near_radius_px``: measure only the candidates whose
     darkness peak lies within that radius of one of these points (the threshold still comes from the
     whole ``roi``).  The detections found are the ones a full run finds there, save for a blob whose
-    duplicate maximum outside the radius would have scored higher (:func:`_one_per_blob`); give a
+    duplicate maximum outside the radius would have scored higher (:func:`ranked_detections`); give a
     radius that covers the blob reach plus ``SAME_BLOB_FRACTION`` of a diameter beyond what is needed."""
     x0, y0, rw, rh = _check(gray, min_diameter_px, max_diameter_px, roi)
     half = int(np.ceil(max_diameter_px * 0.75)) + 2  # patch half width: the ring at 1.5 radii fits
@@ -186,24 +187,17 @@ def detect_markers(gray: np.ndarray, min_diameter_px: float = DEFAULT_MIN_DIAMET
     ys, xs = _peaks(dark_u8, thr, max(min_diameter_px, 3.0), (x0 - px0, y0 - py0, rw, rh), near, near_radius_px)
     if len(ys) == 0:
         return Detections.empty()
-    m = _measure(patches_at(dark_u8, ys, xs, half), half, max_diameter_px)  # patches centred on each peak
+    meas = _measure_table(patches_at(dark_u8, ys, xs, half), half, max_diameter_px)  # patches centred on each peak
     h, w = gray.shape
-    edge = np.minimum.reduce([xs + px0, ys + py0, w - 1 - xs - px0, h - 1 - ys - py0])
-    keep = edge >= m["diameter"] / 2 + 1  # a blob cut by the frame border is not measurable
-    keep &= (m["diameter"] >= min_diameter_px) & (m["diameter"] <= max_diameter_px)
-    keep &= (m["ratio"] >= MIN_AXIS_RATIO) & (m["ring"] <= MAX_RING_FRACTION)
-    idx = np.flatnonzero(keep)
+    idx = measurable(meas, xs, ys, px0, py0, w, h, min_diameter_px, max_diameter_px, MIN_AXIS_RATIO,
+                     MAX_RING_FRACTION)
     if consensus and len(idx) >= CONSENSUS_MIN:
-        idx = idx[_strong_class(m["peak"][idx])]
-        med_d = np.median(m["diameter"][idx])
-        rel = m["diameter"][idx] / med_d
+        idx = idx[_strong_class(meas[idx, 0])]
+        med_d = np.median(meas[idx, 1])
+        rel = meas[idx, 1] / med_d
         idx = idx[(rel >= SIZE_RANGE[0]) & (rel <= SIZE_RANGE[1])]
-    score = m["ratio"][idx] * (1.0 - m["ring"][idx]) * (m["peak"][idx] - thr) / m["peak"][idx]
-    order = np.argsort(-score, kind="stable")
-    idx, score = idx[order], score[order]
-    uv = np.stack([xs[idx] + m["du"][idx] + px0, ys[idx] + m["dv"][idx] + py0], axis=1).astype(np.float64)
-    first = _one_per_blob(uv, m["diameter"][idx])
-    return Detections(uv[first], m["diameter"][idx][first], m["peak"][idx][first], np.clip(score[first], 0.0, 1.0))
+    return Detections(*ranked_detections(meas, np.ascontiguousarray(idx, np.int64), xs, ys, px0, py0, float(thr),
+                                         SAME_BLOB_FRACTION))
 
 
 def detect_around(gray: np.ndarray, points_px: np.ndarray, margin_px: float,
@@ -267,22 +261,14 @@ def _peaks(dark_u8: np.ndarray, thr: float, peak_disc_px: float, roi: tuple[int,
     return ys + oy, xs + ox
 
 
-def _one_per_blob(uv: np.ndarray, diameter: np.ndarray) -> np.ndarray:
-    """Indices of the detections to keep, best first: a later one whose centre lies within
-    ``SAME_BLOB_FRACTION`` of a diameter of a kept one is the same blob (two maxima on one marker)."""
-    return np.flatnonzero(one_per_blob(np.ascontiguousarray(uv, np.float64),
-                                       SAME_BLOB_FRACTION * np.ascontiguousarray(diameter, np.float64)))
-
-
-def _measure(patch: np.ndarray, half: int, max_diameter_px: float) -> dict[str, np.ndarray]:
+def _measure_table(patch: np.ndarray, half: int, max_diameter_px: float) -> np.ndarray:
     """Shape, size, ring and sub-pixel offset of the blob at the centre of each darkness patch
-    (N, P, P): ``peak``, ``diameter``, ``ratio``, ``ring``, ``du``, ``dv`` (N,) each.  The blob is the
-    pixels at ``SHAPE_LEVEL`` of the peak, grown from the centre (8-connected, within
+    (N, P, P): (N, 6) columns ``peak``, ``diameter``, ``ratio``, ``ring``, ``du``, ``dv``.  The blob is
+    the pixels at ``SHAPE_LEVEL`` of the peak, grown from the centre (8-connected, within
     ``max_diameter_px / 2 + 1``); the method is :func:`pipelines.detection_kernels.measure_blobs`."""
-    out = measure_blobs(np.ascontiguousarray(patch, np.float64), int(half), max_diameter_px / 2 + 1,
-                        int(np.ceil(max_diameter_px / 2)) + 1, SHAPE_LEVEL, RING_LEVEL, RING_PERCENTILE,
-                        LINE_MARGIN, CENTROID_LEVEL, MAX_CENTROID_LEVEL)
-    return dict(zip(("peak", "diameter", "ratio", "ring", "du", "dv"), out.T))
+    return measure_blobs(np.ascontiguousarray(patch, np.float64), int(half), max_diameter_px / 2 + 1,
+                         int(np.ceil(max_diameter_px / 2)) + 1, SHAPE_LEVEL, RING_LEVEL, RING_PERCENTILE,
+                         LINE_MARGIN, CENTROID_LEVEL, MAX_CENTROID_LEVEL)
 
 
 def _strong_class(contrast: np.ndarray) -> np.ndarray:

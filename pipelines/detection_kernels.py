@@ -161,6 +161,67 @@ def _add_pixel(blob, grown, r, c, p):
 
 
 @kernel
+def measurable(meas, xs, ys, px0, py0, width, height, min_d, max_d, min_ratio, max_ring):
+    """The candidates worth judging, of N measured at ``(xs, ys) (N,)`` in a crop whose origin is
+    ``(px0, py0)`` in a ``width x height`` frame (``meas (N, 6)``: :func:`measure_blobs`' columns): not
+    cut by the frame border (at least ``diameter / 2 + 1`` px from it), of a diameter in ``[min_d,
+    max_d]``, an axis ratio of at least ``min_ratio`` and a ring of at most ``max_ring``.  Returns
+    their indices (M,) int64, in order."""
+    n = meas.shape[0]
+    idx = np.empty(n, np.int64)
+    m = 0
+    for j in range(n):
+        x, y = xs[j] + px0, ys[j] + py0
+        edge = min(min(x, y), min(width - 1 - x, height - 1 - y))
+        diameter, ratio, ring = meas[j, 1], meas[j, 2], meas[j, 3]
+        if (edge >= diameter / 2 + 1 and diameter >= min_d and diameter <= max_d and ratio >= min_ratio
+                and ring <= max_ring):
+            idx[m] = j
+            m += 1
+    return idx[:m].copy()
+
+
+@kernel
+def ranked_detections(meas, idx, xs, ys, px0, py0, thr, blob_fraction):
+    """The detections of the candidates ``idx (M,)`` (see :func:`measurable`), best first: score
+    ``ratio * (1 - ring) * (peak - thr) / peak`` (stable order on ties), centre ``(xs + du + px0,
+    ys + dv + py0)`` px, and one per blob (:func:`one_per_blob` with ``blob_fraction`` of each one's
+    diameter).  Returns uv (D, 2), diameter (D,), peak (D,) and the score clipped to [0, 1] (D,)."""
+    m = idx.size
+    score = np.empty(m)
+    for j in range(m):
+        k = idx[j]
+        ratio, ring, peak = meas[k, 2], meas[k, 3], meas[k, 0]
+        score[j] = ratio * (1.0 - ring) * (peak - thr) / peak
+    order = np.argsort(-score, kind="mergesort")
+    uv = np.empty((m, 2))
+    reach = np.empty(m)
+    for j in range(m):
+        k = idx[order[j]]
+        uv[j, 0] = xs[k] + meas[k, 4] + px0
+        uv[j, 1] = ys[k] + meas[k, 5] + py0
+        reach[j] = blob_fraction * meas[k, 1]
+    kept = one_per_blob(uv, reach)
+    d = 0
+    for j in range(m):
+        d += kept[j]
+    out_uv = np.empty((d, 2))
+    diameter = np.empty(d)
+    peak = np.empty(d)
+    clipped = np.empty(d)
+    i = 0
+    for j in range(m):
+        if kept[j]:
+            k = idx[order[j]]
+            out_uv[i, 0], out_uv[i, 1] = uv[j, 0], uv[j, 1]
+            diameter[i], peak[i] = meas[k, 1], meas[k, 0]
+            x = score[order[j]]
+            clipped[i] = x if x != x else min(max(x, 0.0), 1.0)
+            i += 1
+    return out_uv, diameter, peak, clipped
+
+
+@kernel
 def one_per_blob(uv, reach):
     """Which of the detections ``uv (N, 2)`` (best first) to keep: one within ``reach[i]`` px of an
     earlier kept one (the distance as ``np.linalg.norm`` gives it, ``<``) is the same blob.  (N,) bool."""

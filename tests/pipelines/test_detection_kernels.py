@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, _darkness_u8, _measure
+from pipelines.detection import DEFAULT_MAX_DIAMETER_PX, _darkness_u8, _measure_table
 from tests.pipelines.measure_reference import reference_measure
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_videos"
@@ -27,7 +27,8 @@ def patches_at_peaks(gray: np.ndarray, limit: int = 400) -> np.ndarray:
 
 
 def assert_same(patch: np.ndarray, half: int = HALF, max_diameter_px: float = DEFAULT_MAX_DIAMETER_PX) -> None:
-    got, want = _measure(patch, half, max_diameter_px), reference_measure(patch, half, max_diameter_px)
+    table, want = _measure_table(patch, half, max_diameter_px), reference_measure(patch, half, max_diameter_px)
+    got = dict(zip(("peak", "diameter", "ratio", "ring", "du", "dv"), table.T))
     for key in want:
         np.testing.assert_allclose(got[key], want[key], rtol=1e-9, atol=1e-9, err_msg=key)
 
