@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 import threading
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import TypeVar
 
 from pipelines.heap import keep_freed_memory
@@ -64,6 +64,8 @@ class _Buffer:
         self.consumer_waits = False
         self.stopped = False
         self.producer_sleeps = 0  # times the producer found the queue full (tests, diagnostics)
+        self.finish = None  # work the producer may do on an item when it is ahead (ReadAhead.finish_when_ahead)
+        self.finish_ahead = 0
 
     def put(self, item) -> bool:
         """Add ``item`` (waiting while full); False when stopped instead."""
@@ -130,6 +132,14 @@ class ReadAhead(Iterator[T]):
             raise item.error
         return item
 
+    def finish_when_ahead(self, finish: Callable[[T], T], ahead: int = 2) -> None:
+        """From now on the thread applies ``finish`` to an item before queuing it whenever at least
+        ``ahead`` items already wait: work the consumer would do on it (it must tell a finished item
+        from an unfinished one).  A producer faster than its consumer so takes over part of the
+        consumer's work, as much as keeps it ahead: the two balance themselves."""
+        self._out.finish_ahead = int(ahead)
+        self._out.finish = finish
+
     def close(self) -> None:
         """Stop the thread (after the item it is producing) and wait for it: ``items`` is closed then."""
         self._done = True
@@ -141,6 +151,9 @@ def _produce(items: Iterator, out: _Buffer) -> None:
     """The thread of a :class:`ReadAhead`: ``items`` into ``out`` until they end or ``out`` is stopped."""
     try:
         for item in items:
+            finish = out.finish
+            if finish is not None and len(out.items) >= out.finish_ahead:  # ahead: the consumer's work too
+                item = finish(item)
             if not out.put(item):
                 return
         out.put(_END)

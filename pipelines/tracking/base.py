@@ -19,7 +19,7 @@ import numpy as np
 
 from db.errors import InputError
 from db.progress import Progress, silent
-from pipelines.read_ahead import read_ahead
+from pipelines.read_ahead import ReadAhead, read_ahead
 from pipelines.video import iter_frames, probe_video, stream_video
 from pipelines.working_scale import WorkingScale
 
@@ -30,6 +30,12 @@ BACKWARD_CHUNK_FRAMES = 32
 #: (one per core) raced the steps for theirs: sample capture, the two in turn twice, 469-506 frames/s
 #: with the default against 553-586 with one thread, CPU 3.1-3.3 against 2.8-3.0 ms a frame.
 FORWARD_DECODER_THREADS = 1
+#: A forward run's decoding thread shrinks a frame to the working height itself when at least this
+#: many frames already wait (:meth:`pipelines.read_ahead.ReadAhead.finish_when_ahead`); the tracker's
+#: thread shrinks the others.  At 1280x720 the shrink (~2 ms) and a step (~0.8 ms) made the tracker's
+#: thread the slower one while decoding (~2 ms) left the other core idle part of the time: tracking
+#: throughput 0.45 -> 0.58 of decoding alone on 480-line frames (1080p: 0.57 -> 0.62).
+SHRINK_WHEN_AHEAD_FRAMES = 2
 
 
 class TrackStatus(IntEnum):
@@ -217,21 +223,28 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
     (None: as recorded).  Forward streams from ``source`` when given (the video's frames from
     ``frames.start``: :func:`open_forward`), decoded by a background thread a few frames ahead
-    (:mod:`pipelines.read_ahead`) and shrunk here: at 1920x1080 the shrink (~3.5 ms) costs what the
-    decoding does, and in that thread it set the pace (tracking throughput 0.39-0.40 of decoding
-    alone against 0.58-0.64 shrinking here; docs/benchmarks.md, tenth round).  Backward decodes
-    chunks of :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    (:mod:`pipelines.read_ahead`); a frame is shrunk by that thread when it is at least
+    :data:`SHRINK_WHEN_AHEAD_FRAMES` frames ahead, here otherwise, so the two threads share the
+    shrink as their pace allows (at 1920x1080 it costs ~3.5 ms, what decoding does: done only by the
+    decoding thread it set the pace, done only here it was the tracker's largest cost;
+    docs/benchmarks.md, tenth and eleventh rounds).  The same frames either way; a run that stops
+    early may have had a few frames beyond its end shrunk for nothing.  Backward decodes chunks of
+    :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
         if source is None:
             source = _ahead(iter_frames(video_path, start=idx[0], decoder_threads=FORWARD_DECODER_THREADS))
+        if scale is not None and not scale.identity and isinstance(source.rest, ReadAhead):
+            # the decoding thread shrinks the frames it is ahead with (the two threads balance)
+            source.rest.finish_when_ahead(scale.frame, SHRINK_WHEN_AHEAD_FRAMES)
+        work_shape = None if scale is None else scale.work_px[::-1]
         try:
             if source.first is None:
                 return
             yield idx[0], shrink(source.first)
             for i, gray in enumerate(islice(source.rest, len(idx) - 1), 1):
-                yield idx[0] + i, shrink(gray)
+                yield idx[0] + i, gray if gray.shape == work_shape else shrink(gray)
         finally:
             source.close()  # a run that stops early stops the decoding and lets the capture go now
         return

@@ -82,6 +82,18 @@ def test_the_producer_resumes_only_below_the_low_water_mark():
     assert list(stream) == list(range(4, 60))
 
 
+def test_a_producer_ahead_of_its_consumer_does_the_consumers_work_on_the_items_it_is_ahead_with():
+    stream = read_ahead(iter(range(60)), depth=8)
+    stream.finish_when_ahead(lambda x: -x - 1, ahead=2)  # a finished item: negative
+    got = []
+    for x in stream:
+        got.append(x)
+        time.sleep(0.002)  # slower than the producer
+    assert [x if x >= 0 else -x - 1 for x in got] == list(range(60))  # each item once, in order
+    assert sum(x < 0 for x in got) >= 40  # ahead most of the time: finished most
+    assert all(x >= 0 for x in read_ahead(iter(range(20))))  # nothing finished unless asked
+
+
 def test_closing_early_stops_the_thread_and_closes_the_source_there():
     closed_in = []
 

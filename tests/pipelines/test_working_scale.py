@@ -66,6 +66,37 @@ def hd_video(tmp_path_factory):
     return write_blob_video(tmp_path_factory.mktemp("hd") / "hd.mp4", scene, noise_std=2.0), scene
 
 
+def test_a_forward_stream_gives_every_frame_shrunk_whichever_thread_shrank_it(hd_video, monkeypatch):
+    # the decoding thread shrinks the frames it is ahead with, the tracker's thread the others: the
+    # frames are the same either way, and with a slow consumer the decoder does shrink some
+    import threading
+    import time
+
+    import pipelines.working_scale as ws
+    from pipelines.tracking.base import FrameRange, open_forward, stream_frames
+    from pipelines.video import iter_frames
+
+    path, _ = hd_video
+    scale = WorkingScale.for_height((1280, 720), 480)
+    want = [scale.frame(g) for g in iter_frames(path)]
+    resize, shrunk_in = ws.cv2.resize, []
+
+    def counted(*args, **kwargs):
+        shrunk_in.append(threading.current_thread().name)
+        return resize(*args, **kwargs)
+
+    monkeypatch.setattr(ws.cv2, "resize", counted)
+    got = []
+    for _, gray in stream_frames(path, FrameRange(0, len(want), 1), scale, open_forward(path, 0, 1)):
+        got.append(gray)
+        time.sleep(0.04)  # a step slower than decoding (~16 ms a frame of this noisy video): it gets ahead
+    assert len(got) == len(want) and len(shrunk_in) == len(want)  # each frame shrunk once
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    assert shrunk_in.count("read-ahead") >= len(want) // 2  # most by the decoder, which was ahead
+    assert shrunk_in[0] == threading.current_thread().name  # the start frame: here, at once
+
+
 def test_detections_on_the_shrunk_frame_land_on_the_markers_in_full_pixels(hd_video):
     path, scene = hd_video
     scale = WorkingScale.for_height((1280, 720), 480)
