@@ -11,7 +11,7 @@ import numpy as np
 
 from pipelines.tracking import patches as pt
 from pipelines.tracking.base import TrackStatus
-from pipelines.tracking.recover_kernels import reacquire_due, redetect_due
+from pipelines.tracking.recover_kernels import reacquire_due, reacquire_search, redetect_due
 from pipelines.tracking.redetect import BOX_MARGIN_PX, LIP_BOX_MARGIN_PX, redetect
 from pipelines.tracking.ssd_params import (
     MIN_CONTRAST_RATIO,
@@ -44,23 +44,16 @@ def reacquire(run, view: pt.FrameView, guess: np.ndarray, new_uv: np.ndarray, st
         REACQUIRE_EVERY_FRAME_FOR, REACQUIRE_EVERY, run.half + run.search_half, view.width, view.height)
     if len(cand) == 0:
         return
-    centre = np.rint(guess[cand])
-    offset = pt.block_search(view, centre, run.anchor_raw[cand], run.search_half, run.weights, run.fit_weights,
-                             REACQUIRE_PRIOR_PX)
-    coarse = centre + offset
-    ratio, ring = pt.marker_appearance(view, coarse, run.diameter)  # cheap screen before refining
-    keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= run.ring_limit[cand])
-    cand, coarse = cand[keep], coarse[keep]
-    if len(cand) == 0:
-        return
-    found, res = pt.refine_translation(view, coarse, run.anchor.take(cand), run.fit_weights)
-    ok = view.inside(found, run.half)
-    ratio, ring = pt.marker_appearance(view, np.where(ok[:, None], found, 0.0), run.diameter)
-    ratio = ratio / run.seed_contrast[cand]
-    ok &= (res <= REACQUIRE_MAX_RESIDUAL) & (ratio >= REACQUIRE_MIN_CONTRAST_RATIO)
+    a = run.anchor
+    app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
+    cand, found, res, ratio, ok = reacquire_search(
+        view.img, view.width, view.height, np.ascontiguousarray(guess, np.float64), cand, run.anchor_raw,
+        run.search_half, run.search_weights, run.prior_weights, REACQUIRE_PRIOR_PX, a.t0.reshape(len(a.t0), -1),
+        a.grad_w, a.hinv, a.std, run.unit_fit_weights.reshape(-1), run.half, app_half, centre_i, near_i, ring_i,
+        run.seed_contrast, run.ring_limit, MIN_CONTRAST_RATIO, REACQUIRE_MAX_RESIDUAL, REACQUIRE_MIN_CONTRAST_RATIO,
+        REACQUIRE_MAX_RING_FRACTION, RING_SLACK, pt.REFINE_TOL_PX)
     # a marker-like island, not an edge; a marker whose template sits on a line (the closed lips) may
-    # look as edge-like as its template does
-    ok &= ring <= np.maximum(REACQUIRE_MAX_RING_FRACTION, run.ring_limit[cand] - RING_SLACK)
+    # look as edge-like as its template does (reacquire_search's ring test)
     if not ok.any():
         return
     lost_guess = np.where(unseen[:, None], guess, np.nan)  # where the lost markers are expected

@@ -3,10 +3,14 @@ replaced: the same-lip jump check and predictions, and the end of a step, on ran
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from pipelines.tracking.guides import guide_order, guided_motion
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_videos"
 
 
 def _ref_lip_prediction(old_uv, old_seen, guess, new_uv, status, conf, pred, lip_rows, order, allowed,
@@ -220,3 +224,59 @@ def test_redetect_due_matches_the_numpy_it_replaced():
         due = lost & ((unseen_for <= 4) | (steps % 2 == 0))
         assert np.array_equal(seen, ref_seen) and np.array_equal(due_rows, np.flatnonzero(due))
         assert np.array_equal(rival_rows, np.flatnonzero(lost & ~due))
+
+
+@pytest.mark.skipif(not (SAMPLE / "units" / "hao" / "front.mp4").is_file(), reason="sample_videos/ not built")
+@pytest.mark.parametrize("cam", ["front", "left"])
+def test_reacquire_search_equals_the_patch_functions_it_chains(cam):
+    # the former re-acquisition search: block search, appearance screen, refinement, acceptance, each
+    # through its public function in pipelines.tracking.patches
+    from pipelines.detection import detect_markers
+    from pipelines.tracking import patches as pt
+    from pipelines.tracking.recover_kernels import reacquire_search
+    from pipelines.tracking.ssd import SSDTracker
+    from pipelines.tracking.ssd_params import (
+        MIN_CONTRAST_RATIO,
+        REACQUIRE_MAX_RESIDUAL,
+        REACQUIRE_MAX_RING_FRACTION,
+        REACQUIRE_MIN_CONTRAST_RATIO,
+        REACQUIRE_PRIOR_PX,
+        RING_SLACK,
+    )
+    from pipelines.tracking.ssd_run import Run
+    from pipelines.video import iter_frames
+
+    frames = list(iter_frames(SAMPLE / "units" / "hao" / f"{cam}.mp4"))
+    first = frames[0]
+    uv0 = detect_markers(first).uv_px
+    run = Run(SSDTracker(), uv0, np.zeros(len(uv0), int))
+    run.seed(first)
+    rng = np.random.default_rng(11)
+    for frame in frames[5::6]:
+        view = pt.FrameView(frame)
+        guess = uv0 + rng.normal(0, 2.5, uv0.shape)  # near, off or beside the markers, some far
+        guess[rng.random(len(uv0)) < 0.2] += rng.uniform(-15, 15, (1, 2))
+        cand = np.flatnonzero(view.inside(np.rint(guess), run.half + run.search_half)).astype(np.int64)
+        a = run.anchor
+        app_half, centre_i, near_i, ring_i = pt.appearance_masks(run.diameter)
+        got = reacquire_search(view.img, view.width, view.height, guess, cand, run.anchor_raw, run.search_half,
+                               run.search_weights, run.prior_weights, REACQUIRE_PRIOR_PX,
+                               a.t0.reshape(len(a.t0), -1), a.grad_w, a.hinv, a.std, run.unit_fit_weights.reshape(-1),
+                               run.half, app_half, centre_i, near_i, ring_i, run.seed_contrast, run.ring_limit,
+                               MIN_CONTRAST_RATIO, REACQUIRE_MAX_RESIDUAL, REACQUIRE_MIN_CONTRAST_RATIO,
+                               REACQUIRE_MAX_RING_FRACTION, RING_SLACK, pt.REFINE_TOL_PX)
+        centre = np.rint(guess[cand])
+        coarse = centre + pt.block_search(view, centre, run.anchor_raw[cand], run.search_half, run.weights,
+                                          run.fit_weights, REACQUIRE_PRIOR_PX)
+        ratio, ring = pt.marker_appearance(view, coarse, run.diameter)
+        keep = (ratio / run.seed_contrast[cand] >= MIN_CONTRAST_RATIO) & (ring <= run.ring_limit[cand])
+        kept, coarse = cand[keep], coarse[keep]
+        found, res = pt.refine_translation(view, coarse, run.anchor.take(kept), run.fit_weights)
+        ok = view.inside(found, run.half)
+        ratio, ring = pt.marker_appearance(view, np.where(ok[:, None], found, 0.0), run.diameter)
+        ratio = ratio / run.seed_contrast[kept]
+        ok &= (res <= REACQUIRE_MAX_RESIDUAL) & (ratio >= REACQUIRE_MIN_CONTRAST_RATIO)
+        ok &= ring <= np.maximum(REACQUIRE_MAX_RING_FRACTION, run.ring_limit[kept] - RING_SLACK)
+        for g, w in zip(got, (kept, found, res, ratio, ok)):
+            np.testing.assert_array_equal(g, w)
+        assert 0 < ok.sum() < len(kept) or len(kept) == 0  # some pass, some do not
