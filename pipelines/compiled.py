@@ -51,11 +51,11 @@ def sources_digest() -> str:
 
 def cache_folder() -> Path | None:
     """Where the kernels' machine code goes (None: numba's own place)."""
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    folder = base / "viseme-workbench" / f"numba-{sources_digest()}"
     try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        folder = base / "viseme-workbench" / f"numba-{sources_digest()}"
         folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
+    except (OSError, RuntimeError):  # RuntimeError: no home folder to be found
         return None
     return folder if os.access(folder, os.W_OK) else None
 
