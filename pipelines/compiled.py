@@ -30,6 +30,7 @@ KERNEL_MODULES = (
     "detection_kernels.py",
     "order_stats.py",
     "tracking/flow_kernels.py",
+    "tracking/guide_kernels.py",
     "tracking/kernels.py",
     "tracking/recover_kernels.py",
     "tracking/redetect.py",

@@ -36,8 +36,9 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
     Returns ``(N, 6)`` float64 columns peak, diameter, ratio, ring, du, dv (see the module doc).
 
     The blob's moments are summed while it grows (sums of integers: exact in any order); the ring is
-    read from the pixels ordered by distance (its percentile and count do not depend on the order);
-    the centroid's float sums keep the row-major order, over the box around its disc only."""
+    read from the one or two runs of each row that can hold it (its percentile and count do not
+    depend on the order); the centroid's float sums keep the row-major order, over the box around its
+    disc only."""
     n, p = patch.shape[0], patch.shape[1]
     out = np.empty((n, 6))
     blob = np.zeros((p, p), np.bool_)
@@ -119,16 +120,12 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
             lo_b, hi_b = half + c_in, min(half + c_out, p - 1)
             if hi_a >= lo_b:  # the runs meet: one run
                 hi_a, lo_b = hi_b, hi_b + 1
-            for c in range(lo_a, hi_a + 1):
-                if abs(dist[r, c] - r_out) <= 0.5:
-                    ring_vals[n_ring] = x[r, c]
-                    n_ring += 1
-                    n_dark += x[r, c] >= level
-            for c in range(lo_b, hi_b + 1):
-                if abs(dist[r, c] - r_out) <= 0.5:
-                    ring_vals[n_ring] = x[r, c]
-                    n_ring += 1
-                    n_dark += x[r, c] >= level
+            for lo, hi in ((lo_a, hi_a), (lo_b, hi_b)):
+                for c in range(lo, hi + 1):
+                    if abs(dist[r, c] - r_out) <= 0.5:
+                        ring_vals[n_ring] = x[r, c]
+                        n_ring += 1
+                        n_dark += x[r, c] >= level
         ring = n_dark / max(n_ring, 1)
         ring_dark = percentile_in_place(ring_vals[:n_ring], ring_percentile)
         start = max(centroid_level, ring_dark / max(peak, 1e-9) + line_margin)

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from db.errors import InputError
-from pipelines.tracking import kernels
+from pipelines.tracking import guide_kernels
 
 #: Guide group of markers that any marker may guide (corners, face points).
 ANY_GROUP = 0
@@ -62,9 +62,9 @@ def guide_order(seed_uv_px: np.ndarray, guide_groups: np.ndarray) -> tuple[np.nd
     ``seed_uv_px (K, 2)`` start positions, px (NaN = no seed); ``guide_groups (K,)``.  Returns
     ``order (K, K-1)`` marker indices and ``allowed (K, K-1)`` bool: seeded and in a group that may
     guide this marker (same group, or any marker for ``ANY_GROUP``).  Compiled:
-    :func:`pipelines.tracking.kernels.guide_table`."""
+    :func:`pipelines.tracking.guide_kernels.guide_table`."""
     seed = np.ascontiguousarray(seed_uv_px, np.float64).reshape(-1, 2)
-    return kernels.guide_table(seed, np.ascontiguousarray(guide_groups, np.int64), ANY_GROUP)
+    return guide_kernels.guide_table(seed, np.ascontiguousarray(guide_groups, np.int64), ANY_GROUP)
 
 
 def guided_motion(disp_px: np.ndarray, order: np.ndarray, allowed: np.ndarray,
@@ -74,8 +74,8 @@ def guided_motion(disp_px: np.ndarray, order: np.ndarray, allowed: np.ndarray,
     ``disp_px (K, 2)`` this frame's displacement of every marker, px (NaN = not seen in both
     frames); ``order``, ``allowed`` from :func:`guide_order`, or R of their rows (the markers whose
     motion is wanted).  Returns ``motion (R, 2)`` px (0 where no guide is seen) and ``counts (R,)`` the
-    guides used (R = K for whole tables).  Compiled: :func:`pipelines.tracking.kernels.guided_motion`."""
+    guides used (R = K for whole tables).  Compiled: :func:`pipelines.tracking.guide_kernels.guided_motion`."""
     if len(disp_px) < 2:
         return np.zeros((len(order), 2)), np.zeros(len(order), int)
-    return kernels.guided_motion(np.ascontiguousarray(disp_px, np.float64), np.ascontiguousarray(order, np.int64),
+    return guide_kernels.guided_motion(np.ascontiguousarray(disp_px, np.float64), np.ascontiguousarray(order, np.int64),
                                  np.ascontiguousarray(allowed, np.bool_), int(n_guides))

@@ -1,7 +1,8 @@
 """Compiled per-marker kernels of the SSD tracker (numba): each is one plain loop over markers and
 pixels, called by :mod:`pipelines.tracking.patches` (which keeps the documented public functions);
-eq. 1's block search: :mod:`pipelines.tracking.search_kernels`; whole stages of one tracking step
-built from them: :mod:`pipelines.tracking.step_kernels`.
+eq. 1's block search: :mod:`pipelines.tracking.search_kernels`; the guides':
+:mod:`pipelines.tracking.guide_kernels`; whole stages of one tracking step built from them:
+:mod:`pipelines.tracking.step_kernels`.
 
 Conventions (as in :mod:`pipelines.tracking.patches`): ``img (H, W)`` is the frame, uint8 or float
 (:class:`~pipelines.tracking.patches.FrameView` ``.img``); positions ``uv (N, 2)`` float64 are
@@ -14,7 +15,8 @@ on float32 maps: OpenCV 5 interpolates float32 images with float maps exactly (n
 weights); the two differ by the float32 rounding of the map coordinates, < 2e-3 grey levels.
 
 A NaN position gives a NaN patch and NaN results for that marker.  Compiled on first use and cached
-on disk (``cache=True``): later processes, forked build workers included, load the machine code.
+on disk (:mod:`pipelines.compiled`): later processes, forked build workers included, load the
+machine code.
 """
 
 from __future__ import annotations
@@ -307,81 +309,6 @@ def appearance(img, uv, half, centre_i, near_i, ring_i):
 
 
 @kernel
-def guide_table(seed, groups, any_group):
-    """:func:`pipelines.tracking.guides.guide_order` for ``seed (K, 2)`` px (NaN rows: no seed) and
-    ``groups (K,)``: per marker the others by distance on the seed (``sqrt(du^2 + dv^2)``, as
-    ``np.linalg.norm`` gives it), those that may not guide it (unseeded, another group unless its
-    group is ``any_group``, itself) last, ties in index order (a stable sort, as ``np.argsort(...,
-    kind="stable")`` orders them); the first K-1.  Returns order (K, K-1) int64, allowed (K, K-1)."""
-    k = seed.shape[0]
-    cols = max(k - 1, 0)
-    order = np.empty((k, cols), np.int64)
-    allowed = np.empty((k, cols), np.bool_)
-    has = np.empty(k, np.bool_)
-    for m in range(k):
-        has[m] = np.isfinite(seed[m, 0]) and np.isfinite(seed[m, 1])
-    d = np.empty(k)
-    ok = np.empty(k, np.bool_)
-    for m in range(k):
-        um, vm = (seed[m, 0], seed[m, 1]) if has[m] else (0.0, 0.0)
-        for j in range(k):
-            uj, vj = (seed[j, 0], seed[j, 1]) if has[j] else (0.0, 0.0)
-            du, dv = um - uj, vm - vj
-            ok[j] = has[m] and has[j] and j != m and (groups[m] == any_group or groups[m] == groups[j])
-            d[j] = np.sqrt(du * du + dv * dv) if ok[j] else np.inf
-        sorted_j = np.argsort(d, kind="mergesort")
-        for c in range(cols):
-            order[m, c] = sorted_j[c]
-            allowed[m, c] = ok[sorted_j[c]]
-    return order, allowed
-
-
-@kernel
-def _guide_mean(disp, order_row, allowed_row, n_guides):
-    """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in
-    ``order_row`` / ``allowed_row (K-1,)``: (du, dv, count); (0, 0, 0) without guides."""
-    du = dv = 0.0
-    count = 0
-    for j in range(order_row.size):
-        if count >= n_guides:
-            break
-        g = order_row[j]
-        if allowed_row[j] and np.isfinite(disp[g, 0]) and np.isfinite(disp[g, 1]):
-            du += disp[g, 0]
-            dv += disp[g, 1]
-            count += 1
-    if count > 0:
-        du /= count
-        dv /= count
-    return du, dv, count
-
-
-@kernel
-def guided_motion(disp, order, allowed, n_guides):
-    """Mean of the finite ``disp (K, 2)`` rows of the first ``n_guides`` allowed guides in each row
-    of ``order (R, K-1)`` / ``allowed (R, K-1)``: motion (R, 2) (0 without guides), counts (R,)."""
-    r_ = order.shape[0]
-    motion = np.zeros((r_, 2))
-    counts = np.zeros(r_, np.int64)
-    for r in range(r_):
-        motion[r, 0], motion[r, 1], counts[r] = _guide_mean(disp, order[r], allowed[r], n_guides)
-    return motion, counts
-
-
-@kernel
-def guided_motion_of(disp, order, allowed, rows, n_guides):
-    """:func:`guided_motion` of the rows ``rows (R,)`` of the whole tables ``order, allowed (K, K-1)``,
-    read where they are (no copy of those rows): motion (K, 2) and counts (K,), zero for the other
-    rows."""
-    k = order.shape[0]
-    motion = np.zeros((k, 2))
-    counts = np.zeros(k, np.int64)
-    for r in rows:
-        motion[r, 0], motion[r, 1], counts[r] = _guide_mean(disp, order[r], allowed[r], n_guides)
-    return motion, counts
-
-
-@kernel
 def any_within(uv, separation):
     """Whether two of the points ``uv (N, 2)`` (finite) lie closer than ``separation``: the distance
     as ``np.linalg.norm`` gives it (``sqrt(du^2 + dv^2)``), so the answer is the table's to the bit."""
@@ -400,3 +327,23 @@ def window_inside(u, v, radius, width, height):
     """Whether the square window of ``radius`` px around ``(u, v)`` lies in the ``width x height``
     frame (:meth:`~pipelines.tracking.patches.FrameView.inside`, for one position; False for NaN)."""
     return (u - radius >= 0) and (u + radius <= width - 1) and (v - radius >= 0) and (v + radius <= height - 1)
+
+
+@kernel
+def finite_at(uv, k):
+    """Whether row ``k`` of ``uv (N, 2)`` is a position (both coordinates finite)."""
+    return np.isfinite(uv[k, 0]) and np.isfinite(uv[k, 1])
+
+
+@kernel
+def inside_or_origin(uv, radius, width, height):
+    """For positions ``uv (N, 2)``: which keep the window of ``radius`` px inside the ``width x height``
+    frame (:func:`window_inside`), and the positions with the others at the origin (where a patch can
+    be sampled harmlessly).  Returns inside (N,) bool, at (N, 2)."""
+    n = uv.shape[0]
+    inside = np.empty(n, np.bool_)
+    at = np.empty((n, 2))
+    for k in range(n):
+        inside[k] = window_inside(uv[k, 0], uv[k, 1], radius, width, height)
+        at[k, 0], at[k, 1] = (uv[k, 0], uv[k, 1]) if inside[k] else (0.0, 0.0)
+    return inside, at

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipelines.compiled import kernel
-from pipelines.tracking.kernels import appearance, refine_rows, window_inside
+from pipelines.tracking.kernels import appearance, finite_at, inside_or_origin, refine_rows, window_inside
 from pipelines.tracking.search_kernels import block_offsets
 
 
@@ -30,7 +30,7 @@ def reacquire_due(new_uv, wanted, has_anchor, unseen_for, guess, every_for, ever
     rows = np.empty(k, np.int64)
     n = 0
     for m in range(k):
-        seen[m] = np.isfinite(new_uv[m, 0]) and np.isfinite(new_uv[m, 1])
+        seen[m] = finite_at(new_uv, m)
         count[m] = unseen_for[m] + 1 if wanted[m] and not seen[m] else 0
         unseen[m] = has_anchor[m] and not seen[m]
         if unseen[m] and (count[m] <= every_for or count[m] % every == 0):
@@ -54,7 +54,7 @@ def redetect_due(new_uv, wanted, guess, unseen_for, steps, every_for, every, rea
     n_due = n_rivals = 0
     phase = steps % every == 0
     for m in range(k):
-        seen[m] = np.isfinite(new_uv[m, 0]) and np.isfinite(new_uv[m, 1])
+        seen[m] = finite_at(new_uv, m)
         if not wanted[m] or seen[m]:
             continue
         if not window_inside(np.rint(guess[m, 0]), np.rint(guess[m, 1]), reach, width, height):
@@ -103,11 +103,7 @@ def reacquire_search(img, width, height, guess, cand, anchor_raw, search_half, w
             m += 1
     kept = cand[keep[:m]]
     found, res = refine_rows(img, coarse, keep[:m], kept, a_t0, a_grad_w, a_hinv, a_std, unit_w, 4, 2.0, tol)
-    at = np.empty((m, 2))
-    inside = np.empty(m, np.bool_)
-    for j in range(m):
-        inside[j] = window_inside(found[j, 0], found[j, 1], half, width, height)
-        at[j, 0], at[j, 1] = (found[j, 0], found[j, 1]) if inside[j] else (0.0, 0.0)
+    inside, at = inside_or_origin(found, half, width, height)
     dark, ring2 = appearance(img, at, app_half, centre_i, near_i, ring_i)
     ratio2 = np.empty(m)
     ok = np.empty(m, np.bool_)

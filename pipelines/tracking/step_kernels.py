@@ -16,9 +16,11 @@ from __future__ import annotations
 import numpy as np
 
 from pipelines.compiled import kernel
+from pipelines.tracking.guide_kernels import guided_motion_of
 from pipelines.tracking.kernels import (
     appearance,
-    guided_motion_of,
+    finite_at,
+    inside_or_origin,
     refine_rows,
     sample_patches,
     template_model,
@@ -138,9 +140,8 @@ def locate(img, width, height, guess, rows, prev_img, prev_uv, q_done, q_uv, q_r
     search = np.flatnonzero(~done)
     p = 2 * half + 1
     tmpl = np.zeros((m, p, p), np.float32)
-    if search.size:
-        tmpl[search] = sample_patches(prev_img, prev_uv[rows[inside[search]]], half)
     if search.size:  # eq. 1: block matching of the previous-frame template over the search block
+        tmpl[search] = sample_patches(prev_img, prev_uv[rows[inside[search]]], half)
         cx = np.empty(search.size, np.int64)
         cy = np.empty(search.size, np.int64)
         for jj in range(search.size):
@@ -199,11 +200,7 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
         for j in range(again.size):
             k = again[j]
             found[k, 0], found[k, 1], res[k] = pos[j, 0], pos[j, 1], res_p[j]
-    ok = np.empty(n, np.bool_)
-    at = np.empty((n, 2))
-    for k in range(n):
-        ok[k] = window_inside(found[k, 0], found[k, 1], half, width, height)
-        at[k, 0], at[k, 1] = (found[k, 0], found[k, 1]) if ok[k] else (0.0, 0.0)
+    ok, at = inside_or_origin(found, half, width, height)
     contrast, ring = appearance(img, at, app_half, centre_i, near_i, ring_i)
     conf = np.empty(n)
     verdict = np.full(n, SETTLED, np.int64)
@@ -218,11 +215,6 @@ def settle(img, width, height, found, res, done, rows, a_t0, a_grad_w, a_hinv, a
         if not ok[k]:
             verdict[k] = SLID
     return found, res, conf, verdict
-
-
-@kernel
-def _finite(uv, k):
-    return np.isfinite(uv[k, 0]) and np.isfinite(uv[k, 1])
 
 
 @kernel
@@ -249,7 +241,7 @@ def _displacement(new_uv, old_uv, old_seen):
     k = new_uv.shape[0]
     disp = np.full((k, 2), np.nan)
     for m in range(k):
-        if old_seen[m] and _finite(new_uv, m):
+        if old_seen[m] and finite_at(new_uv, m):
             disp[m, 0], disp[m, 1] = new_uv[m, 0] - old_uv[m, 0], new_uv[m, 1] - old_uv[m, 1]
     return disp
 
@@ -305,7 +297,7 @@ def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_confli
     unseen = np.empty(k, np.int64)
     n = 0
     for m in range(k):
-        if not _finite(new_uv, m):
+        if not finite_at(new_uv, m):
             unseen[n] = m
             n += 1
     mean, counts = guided_motion_of(disp, order, allowed, unseen[:n], n_guides)
@@ -314,7 +306,7 @@ def carry(new_uv, old_uv, old_seen, status, vel, coast_vel, pred, lost_in_confli
     pred_out = np.empty((k, 2))
     conflict_out = lost_in_conflict.copy()
     for m in range(k):
-        seen_now = _finite(new_uv, m)
+        seen_now = finite_at(new_uv, m)
         for a in range(2):
             if seen_now and old_seen[m]:
                 vel_out[m, a] = disp[m, a]
@@ -365,7 +357,7 @@ def step_start(uv, status, seen_status, vel, pred, damping, predict):
     guess = np.empty((k, 2))
     n = 0
     for m in range(k):
-        seen[m] = np.isfinite(uv[m, 0]) and np.isfinite(uv[m, 1]) and seen_status[status[m]]
+        seen[m] = finite_at(uv, m) and seen_status[status[m]]
         if seen[m]:
             rows[n] = m
             n += 1

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipelines.tracking import SSDTracker, kernels
+from pipelines.tracking import SSDTracker, guide_kernels
 from pipelines.tracking import patches as pt
 from pipelines.tracking.guides import GUIDE_NEIGHBOURS, guide_order, guided_motion
 from pipelines.tracking.ssd_params import FLOW_LEVELS, FLOW_WIN_PX
@@ -93,7 +93,7 @@ def test_guided_motion_of_some_rows_equals_those_rows_of_the_whole_table():
     m_rows, c_rows = guided_motion(disp, order[rows], ok[rows])
     np.testing.assert_array_equal(m_rows, motion[rows])
     np.testing.assert_array_equal(c_rows, counts[rows])
-    m_of, c_of = kernels.guided_motion_of(disp, order, ok, rows, GUIDE_NEIGHBOURS)  # the tables read in place
+    m_of, c_of = guide_kernels.guided_motion_of(disp, order, ok, rows, GUIDE_NEIGHBOURS)  # the tables read in place
     np.testing.assert_array_equal(m_of[rows], motion[rows])
     np.testing.assert_array_equal(c_of[rows], counts[rows])
     others = np.setdiff1d(np.arange(12), rows)
