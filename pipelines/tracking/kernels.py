@@ -41,6 +41,16 @@ def _axis(coord, half, size, i0, i1, frac):
 
 
 @kernel
+def _bilinear(top_left, top_right, bottom_left, bottom_right, tx, ty):
+    """The bilinear sample between four pixels at fractions ``tx`` (across) and ``ty`` (down): each
+    row's ``(1 - tx) * left + tx * right``, then ``(1 - ty) * top + ty * bottom``, the one arithmetic
+    every sampler here uses."""
+    top = (1.0 - tx) * top_left + tx * top_right
+    bottom = (1.0 - tx) * bottom_left + tx * bottom_right
+    return (1.0 - ty) * top + ty * bottom
+
+
+@kernel
 def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
     """Bilinear patch centred on position ``(u, v)`` into ``out (P*P,)`` float64 (NaN when the
     position is not finite); ``ix0 .. fy`` are (P,) scratch arrays.  Where the columns' taps are one
@@ -63,10 +73,7 @@ def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
         for r in range(p):
             a, b, ty = iy0[r], iy1[r], fy[r]
             for c in range(p):
-                tx = fx[c]
-                top = (1.0 - tx) * img[a, ix0[c]] + tx * img[a, ix1[c]]
-                bot = (1.0 - tx) * img[b, ix0[c]] + tx * img[b, ix1[c]]
-                out[k] = (1.0 - ty) * top + ty * bot
+                out[k] = _bilinear(img[a, ix0[c]], img[a, ix1[c]], img[b, ix0[c]], img[b, ix1[c]], fx[c], ty)
                 k += 1
         return
     ux0 = np.uintp(x0)
@@ -74,11 +81,8 @@ def _sample_into(img, u, v, half, ix0, ix1, fx, iy0, iy1, fy, out):
         row_a, row_b, ty = img[iy0[r]], img[iy1[r]], fy[r]
         k = r * p
         for c in range(p):
-            tx = fx[c]
             j = ux0 + np.uintp(c)
-            top = (1.0 - tx) * row_a[j] + tx * row_a[j + np.uintp(1)]
-            bot = (1.0 - tx) * row_b[j] + tx * row_b[j + np.uintp(1)]
-            out[k + c] = (1.0 - ty) * top + ty * bot
+            out[k + c] = _bilinear(row_a[j], row_a[j + np.uintp(1)], row_b[j], row_b[j + np.uintp(1)], fx[c], ty)
 
 
 @kernel
@@ -256,10 +260,8 @@ def _taps(img, rows, cols, ix0, ix1, fx, iy0, iy1, fy, out):
     :func:`_axis`: the same arithmetic as :func:`_sample_into` for those pixels."""
     for j in range(rows.size):
         r, c = rows[j], cols[j]
-        a, b, ty, tx = iy0[r], iy1[r], fy[r], fx[c]
-        top = (1.0 - tx) * img[a, ix0[c]] + tx * img[a, ix1[c]]
-        bot = (1.0 - tx) * img[b, ix0[c]] + tx * img[b, ix1[c]]
-        out[j] = (1.0 - ty) * top + ty * bot
+        a, b = iy0[r], iy1[r]
+        out[j] = _bilinear(img[a, ix0[c]], img[a, ix1[c]], img[b, ix0[c]], img[b, ix1[c]], fx[c], fy[r])
 
 
 @kernel
