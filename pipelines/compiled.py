@@ -32,6 +32,7 @@ KERNEL_MODULES = (
     "tracking/flow_kernels.py",
     "tracking/guide_kernels.py",
     "tracking/kernels.py",
+    "tracking/lk_kernels.py",
     "tracking/recover_kernels.py",
     "tracking/redetect.py",
     "tracking/search_kernels.py",

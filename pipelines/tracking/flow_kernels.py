@@ -1,5 +1,5 @@
-"""The numpy around the flow's one OpenCV call, compiled (numba): the crop of the frames it runs on
-(:func:`flow_crop`) and the check of its result (:func:`flow_result`), for
+"""The numpy around the flow, compiled (numba): the crop of the frames it runs on (:func:`flow_crop`)
+and the check of its result (:func:`flow_result`), for
 :meth:`pipelines.tracking.ssd_run.Run._flow_prediction`.  Replayed on the sample's 189 flow calls
 they cost ~0.012 ms a call where the numpy cost ~0.038 (docs/benchmarks.md, tenth round).
 """
@@ -16,7 +16,8 @@ def flow_crop(start, guess, reach, step, width, height):
     """The flow's crop (:meth:`pipelines.tracking.ssd_run.Run._flow_prediction`): the box ``reach`` px
     around the N markers' last positions ``start (N, 2)`` and guesses ``guess (N, 2)`` (finite), clipped
     to the ``width x height`` frame, its origin on the ``step`` px grid.  Returns ``x0, y0, x1, y1`` and
-    both point sets relative to the origin as ``calcOpticalFlowPyrLK`` takes them, (N, 1, 2) float32."""
+    both point sets relative to the origin as :func:`pipelines.tracking.lk_kernels.track_points` takes
+    them, (N, 2) float32."""
     lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
     for k in range(start.shape[0]):  # one loop over both, not over a tuple of them: any layouts compile
         lo_x, hi_x = min(lo_x, start[k, 0], guess[k, 0]), max(hi_x, start[k, 0], guess[k, 0])
@@ -27,25 +28,25 @@ def flow_crop(start, guess, reach, step, width, height):
     y1 = int(min(np.ceil(hi_y + reach), float(height)))
     ox, oy = np.float64(np.float32(x0)), np.float64(np.float32(y0))
     n = start.shape[0]
-    rel_start = np.empty((n, 1, 2), np.float32)
-    rel_guess = np.empty((n, 1, 2), np.float32)
+    rel_start = np.empty((n, 2), np.float32)
+    rel_guess = np.empty((n, 2), np.float32)
     for k in range(n):
-        rel_start[k, 0, 0], rel_start[k, 0, 1] = np.float32(start[k, 0] - ox), np.float32(start[k, 1] - oy)
-        rel_guess[k, 0, 0], rel_guess[k, 0, 1] = np.float32(guess[k, 0] - ox), np.float32(guess[k, 1] - oy)
+        rel_start[k, 0], rel_start[k, 1] = np.float32(start[k, 0] - ox), np.float32(start[k, 1] - oy)
+        rel_guess[k, 0], rel_guess[k, 1] = np.float32(guess[k, 0] - ox), np.float32(guess[k, 1] - oy)
     return x0, y0, x1, y1, rel_start, rel_guess
 
 
 @kernel
 def flow_result(out, ok, x0, y0, guess, max_correction_px):
-    """The flow's predictions (N, 2) frame px from ``calcOpticalFlowPyrLK``'s ``out (N, 1, 2)`` float32
-    (relative to the crop's origin ``x0, y0``) and ``ok (N, 1)``: ``guess (N, 2)`` where the flow failed,
+    """The flow's predictions (N, 2) frame px from the tracked points ``out (N, 2)`` float32 (relative
+    to the crop's origin ``x0, y0``) and ``ok (N,)``: ``guess (N, 2)`` where the flow failed,
     is not finite, or moved more than ``max_correction_px`` from the guess (wild)."""
     n = guess.shape[0]
     ox, oy = np.float64(np.float32(x0)), np.float64(np.float32(y0))
     res = np.empty((n, 2))
     for k in range(n):
-        u, v = np.float64(out[k, 0, 0]) + ox, np.float64(out[k, 0, 1]) + oy
-        good = ok[k, 0] != 0 and np.isfinite(u) and np.isfinite(v)
+        u, v = np.float64(out[k, 0]) + ox, np.float64(out[k, 1]) + oy
+        good = ok[k] and np.isfinite(u) and np.isfinite(v)
         good = good and np.hypot(u - guess[k, 0], v - guess[k, 1]) <= max_correction_px
         res[k, 0], res[k, 1] = (u, v) if good else (guess[k, 0], guess[k, 1])
     return res

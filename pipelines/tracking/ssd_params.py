@@ -74,6 +74,13 @@ RECENTRE_MAX_SHIFT_PX = 1.0
 #: started at the constant-velocity guess.
 FLOW_WIN_PX = 31
 FLOW_LEVELS = 2
+#: Lucas-Kanade stopping rule: at most this many iterations a pyramid level, or a step of at most
+#: ``FLOW_EPSILON_PX``.
+FLOW_ITERATIONS = 20
+FLOW_EPSILON_PX = 0.03
+#: A point whose window's normal matrix has a smaller eigenvalue (per window pixel) fails: OpenCV's
+#: default ``minEigThreshold``.
+FLOW_MIN_EIGENVALUE = 1e-4
 #: A flow prediction farther than this many half search blocks from the constant-velocity guess is wild.
 FLOW_MAX_CORRECTION = 3.0
 #: Constant-velocity prediction: next = now + this * (now - before).

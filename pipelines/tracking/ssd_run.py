@@ -9,11 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from db.errors import InputError
 from pipelines.tracking import flow_kernels as fk
+from pipelines.tracking import flow_pyramid as fp
+from pipelines.tracking import lk_kernels as lk
 from pipelines.tracking import patches as pt
 from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
@@ -21,8 +22,11 @@ from pipelines.tracking.guides import ANY_GROUP, GUIDE_NEIGHBOURS, guide_order
 from pipelines.tracking.identity import SAME_BLOB_FRACTION, all_apart, resolve_conflicts
 from pipelines.tracking.ssd_follow import follow, quick_match
 from pipelines.tracking.ssd_params import (
+    FLOW_EPSILON_PX,
+    FLOW_ITERATIONS,
     FLOW_LEVELS,
     FLOW_MAX_CORRECTION,
+    FLOW_MIN_EIGENVALUE,
     FLOW_WIN_PX,
     GUIDE_DIRECTION_MIN_PX,
     MAX_GUIDE_ACROSS,
@@ -44,8 +48,6 @@ _SEEN[[TrackStatus.SEED, TrackStatus.TRACKED, TrackStatus.REACQUIRED]] = True
 #: correction is added): the half window on the coarsest pyramid level in full-resolution pixels,
 #: with 4 coarse pixels for the pyramid filters.
 FLOW_WINDOW_REACH_PX = (FLOW_WIN_PX // 2 + 4) * 2**FLOW_LEVELS
-#: Lucas-Kanade stopping rule: at most 20 iterations or a step below 0.03 px.
-_FLOW_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 __all__ = ["Run", "check_complete", "jumped"]
 
@@ -202,9 +204,11 @@ class Run:
         reach = FLOW_WINDOW_REACH_PX + FLOW_MAX_CORRECTION * self.search_half
         h, w = gray.shape
         x0, y0, x1, y1, pts, init = fk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
-        out, ok, _ = cv2.calcOpticalFlowPyrLK(self.prev_gray[y0:y1, x0:x1], gray[y0:y1, x0:x1], pts, init,
-                                              winSize=(FLOW_WIN_PX, FLOW_WIN_PX), maxLevel=FLOW_LEVELS,
-                                              criteria=_FLOW_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        prev = fp.levels(self.prev_gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
+        nxt = fp.levels(gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
+        dx, dy = fp.derivatives(prev)
+        out, ok = lk.track_points((self.prev_gray, *prev[1:]), dx, dy, (gray, *nxt[1:]), x0, y0, pts, init,
+                                  FLOW_WIN_PX, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
         return fk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 
     def _carry_predictions(self, new_uv: np.ndarray, old_uv: np.ndarray, old_seen: np.ndarray,

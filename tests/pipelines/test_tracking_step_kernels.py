@@ -105,8 +105,7 @@ def _ref_flow_crop(start, guess, reach, step, w, h):
     x0, y0 = (np.maximum(np.floor(both.min(axis=0) - reach), 0) // step * step).astype(int)
     x1, y1 = np.minimum(np.ceil(both.max(axis=0) + reach), [w, h]).astype(int)
     origin = np.array([x0, y0], np.float32)
-    return (x0, y0, x1, y1, (start - origin).reshape(-1, 1, 2).astype(np.float32),
-            (guess - origin).reshape(-1, 1, 2).astype(np.float32))
+    return (x0, y0, x1, y1, (start - origin).astype(np.float32), (guess - origin).astype(np.float32))
 
 
 def _ref_flow_result(out, ok, x0, y0, guess, limit):
@@ -132,14 +131,14 @@ def test_flow_crop_and_result_match_the_numpy_they_replaced():
         assert got[:4] == tuple(int(v) for v in ref[:4]) and got[0] % 4 == 0 and got[1] % 4 == 0
         assert np.array_equal(got[4], ref[4]) and np.array_equal(got[5], ref[5])
         x0, y0 = got[0], got[1]
-        out = (guess - [x0, y0] + rng.normal(0, 15, (n, 2))).reshape(-1, 1, 2).astype(np.float32)
+        out = (guess - [x0, y0] + rng.normal(0, 15, (n, 2))).astype(np.float32)
         out[rng.random(n) < 0.1] = np.nan  # a flow that blew up
-        ok = (rng.random((n, 1)) > 0.2).astype(np.uint8)  # some failed
+        ok = rng.random(n) > 0.2  # some failed
         limit = 24.0
         res = flow_result(out, ok, x0, y0, guess, limit)
         assert np.array_equal(res, _ref_flow_result(out, ok, x0, y0, guess, limit))
         kept = ~np.all(res == guess, axis=1)
-        assert (ok.ravel()[kept] == 1).all() and np.isfinite(res).all()
+        assert ok[kept].all() and np.isfinite(res).all()
 
 
 def test_step_start_and_follow_outcome_match_the_numpy_they_replaced():
