@@ -1,8 +1,7 @@
 """The image pyramids the flow runs on (:mod:`pipelines.tracking.lk_kernels`), made as OpenCV's
 ``calcOpticalFlowPyrLK`` makes them: each level ``cv2.pyrDown`` of the one before (reflected at its
-edges), as many levels as asked while a level stays larger than the window, and the previous
-pyramid's Scharr derivatives (OpenCV's ``calcSharrDeriv`` is the 3 x 3 Scharr pair, reflected at the
-edges: ``cv2.Scharr`` to int16 is the same arithmetic).
+edges), as many levels as asked while a level stays larger than the window.  (The previous
+pyramid's derivatives are made by the kernel, over the part its windows read.)
 """
 
 from __future__ import annotations
@@ -23,9 +22,3 @@ def levels(image: np.ndarray, win_px: int, max_level: int) -> list[np.ndarray]:
             break
         out.append(cv2.pyrDown(out[-1], dstsize=(w, h)))
     return out
-
-
-def derivatives(pyramid: list[np.ndarray]) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-    """The x and y Scharr derivatives (int16) of every level of ``pyramid``."""
-    return (tuple(cv2.Scharr(level, cv2.CV_16S, 1, 0) for level in pyramid),
-            tuple(cv2.Scharr(level, cv2.CV_16S, 0, 1) for level in pyramid))

@@ -79,11 +79,11 @@ def _descale(v, rounding, shift):
 
 
 @kernel
-def _window_inside(img, ox, oy, dx, dy, ix, iy, win, w, wI, wX, wY):
+def _window_inside(img, ox, oy, dx, dy, dox, doy, ix, iy, win, w, wI, wX, wY):
     """The previous level's window at top-left ``ix, iy`` (wholly inside, padded width), interpolated
     with weights ``w`` into ``wI, wX, wY`` (win, padded) int16; returns the exact sums of Ix*Ix, Ix*Iy,
     Iy*Iy over the window.  The level's pixel ``(x, y)`` is ``img[oy + y, ox + x]``, its derivatives
-    ``dx[y, x]``, ``dy[y, x]``."""
+    ``dx[y - doy, x - dox]``, ``dy[y - doy, x - dox]`` (they cover the window: :func:`derivative_boxes`)."""
     w00, w01, w10, w11 = w
     si, sd = img.shape[1], dx.shape[1]
     wp = wI.shape[1]
@@ -95,7 +95,7 @@ def _window_inside(img, ox, oy, dx, dy, ix, iy, win, w, wI, wX, wY):
         o = np.uint64((oy + iy + y) * si + ox + ix)
         o1, o2 = o + np.uint64(1), o + np.uint64(si)
         o3 = o2 + np.uint64(1)
-        d = np.uint64((iy + y) * sd + ix)
+        d = np.uint64((iy - doy + y) * sd + ix - dox)
         d1, d2 = d + np.uint64(1), d + np.uint64(sd)
         d3 = d2 + np.uint64(1)
         q = np.uint64(y * wp)
@@ -118,13 +118,14 @@ def _window_inside(img, ox, oy, dx, dy, ix, iy, win, w, wI, wX, wY):
 
 
 @kernel
-def _deriv(d, y, x, h, w):
-    """``d[y, x]`` as int32, zero outside the ``h x w`` level (OpenCV's constant border)."""
-    return np.int32(d[y, x]) if 0 <= y < h and 0 <= x < w else np.int32(0)
+def _deriv(d, dox, doy, y, x, h, w):
+    """The derivative at ``(x, y)`` of an ``h x w`` level held from ``dox, doy`` in ``d``, as int32; zero
+    outside the level (OpenCV's constant border)."""
+    return np.int32(d[y - doy, x - dox]) if 0 <= y < h and 0 <= x < w else np.int32(0)
 
 
 @kernel
-def _window_border(img, ox, oy, h, wd, dx, dy, ix, iy, win, w, wI, wX, wY):
+def _window_border(img, ox, oy, h, wd, dx, dy, dox, doy, ix, iy, win, w, wI, wX, wY):
     """:func:`_window_inside` for a window that reaches out of its ``h x wd`` level (the image
     reflected there, the derivatives zero)."""
     w00, w01, w10, w11 = w
@@ -138,10 +139,12 @@ def _window_border(img, ox, oy, h, wd, dx, dy, ix, iy, win, w, wI, wX, wY):
             ca, cb = ox + _reflect(xa, wd), ox + _reflect(xb, wd)
             iv = (np.int32(img[ra, ca]) * w00 + np.int32(img[ra, cb]) * w01
                   + np.int32(img[rb, ca]) * w10 + np.int32(img[rb, cb]) * w11 + r8) >> 9
-            xv = (_deriv(dx, ya, xa, h, wd) * w00 + _deriv(dx, ya, xb, h, wd) * w01
-                  + _deriv(dx, yb, xa, h, wd) * w10 + _deriv(dx, yb, xb, h, wd) * w11 + r13) >> 14
-            yv = (_deriv(dy, ya, xa, h, wd) * w00 + _deriv(dy, ya, xb, h, wd) * w01
-                  + _deriv(dy, yb, xa, h, wd) * w10 + _deriv(dy, yb, xb, h, wd) * w11 + r13) >> 14
+            xv = (_deriv(dx, dox, doy, ya, xa, h, wd) * w00 + _deriv(dx, dox, doy, ya, xb, h, wd) * w01
+                  + _deriv(dx, dox, doy, yb, xa, h, wd) * w10 + _deriv(dx, dox, doy, yb, xb, h, wd) * w11
+                  + r13) >> 14
+            yv = (_deriv(dy, dox, doy, ya, xa, h, wd) * w00 + _deriv(dy, dox, doy, ya, xb, h, wd) * w01
+                  + _deriv(dy, dox, doy, yb, xa, h, wd) * w10 + _deriv(dy, dox, doy, yb, xb, h, wd) * w11
+                  + r13) >> 14
             wI[y, x], wX[y, x], wY[y, x] = iv, xv, yv
             a11 += xv * xv
             a12 += xv * yv
@@ -203,16 +206,88 @@ def _inside(ix, iy, wp, win, h, w):
 
 
 @kernel
-def track_points(prev_lv, dx_lv, dy_lv, next_lv, x0, y0, prev_pts, guess_pts, win, max_count, eps_sq, min_eig):
+def _edge(x, n):
+    """A neighbour index one step beyond ``[0, n)`` reflected back (OpenCV's ``calcSharrDeriv`` border)."""
+    if x < 0:
+        return 1 if n > 1 else 0
+    if x >= n:
+        return n - 2 if n > 1 else 0
+    return x
+
+
+@kernel
+def scharr_box(img, ox, oy, h, w, bx0, by0, bx1, by1, dx, dy):
+    """The Scharr derivatives of an ``h x w`` level (its pixel ``(x, y)`` at ``img[oy + y, ox + x]``,
+    reflected at its edges) over the box ``bx0 <= x < bx1, by0 <= y < by1`` into ``dx``, ``dy``
+    (by1 - by0, bx1 - bx0) int16: OpenCV's ``calcSharrDeriv`` (3 x 3 Scharr: 3, 10, 3 across, -1, 0,
+    1 along), as ``cv2.Scharr`` to int16 computes it on the whole level."""
+    n = bx1 - bx0
+    si = img.shape[1]
+    fi = img.ravel()
+    t0 = np.empty(n + 2, np.int32)
+    t1 = np.empty(n + 2, np.int32)
+    lo, hi = max(0, 1 - bx0), min(n + 2, w - bx0 + 1)  # the columns bx0 - 1 + k inside the level
+    three, ten = np.int32(3), np.int32(10)
+    for y in range(by0, by1):
+        rm = np.uint64((oy + _edge(y - 1, h)) * si + ox)
+        r0 = np.uint64((oy + y) * si + ox)
+        rp = np.uint64((oy + _edge(y + 1, h)) * si + ox)
+        for k in range(n + 2):
+            if k < lo or k >= hi:
+                c = np.uint64(_edge(bx0 - 1 + k, w))
+            else:
+                c = np.uint64(bx0 - 1 + k)
+            a, b, e = np.int32(fi[rm + c]), np.int32(fi[r0 + c]), np.int32(fi[rp + c])
+            t0[k] = np.int32(np.int32(three * np.int32(a + e)) + np.int32(ten * b))
+            t1[k] = np.int32(e - a)
+        row = y - by0
+        for k in range(n):
+            dx[row, k] = np.int16(t0[k + 2] - t0[k])
+            dy[row, k] = np.int16(np.int32(three * np.int32(t1[k + 2] + t1[k])) + np.int32(ten * t1[k + 1]))
+
+
+@kernel
+def _corner(p, scale, half):
+    """The top-left pixel of the window around ``p`` (float32, finest-level px) on a level of ``scale``."""
+    return int(np.floor(p * scale - half))
+
+
+@kernel
+def derivative_boxes(prev_pts, sizes, win):
+    """Per level of ``sizes (L, 2)`` (height, width): the level's size and the box ``bx0, by0, bx1, by1``
+    (exclusive ends) that holds every pixel the windows of the points ``prev_pts (N, 2)`` float32
+    read derivatives from (the padded row and its +1 neighbours), clipped to the level; (L, 6)
+    int64.  Derivatives outside it are never read."""
+    half = np.float32((win - 1) * 0.5)
+    wp = (win + ROW_LANES - 1) // ROW_LANES * ROW_LANES
+    out = np.zeros((sizes.shape[0], 6), np.int64)
+    for level in range(sizes.shape[0]):
+        h, w = sizes[level, 0], sizes[level, 1]
+        scale = np.float32(1.0 / (1 << level))
+        lo_x, lo_y, hi_x, hi_y = w, h, 0, 0
+        for i in range(prev_pts.shape[0]):
+            ix, iy = _corner(prev_pts[i, 0], scale, half), _corner(prev_pts[i, 1], scale, half)
+            lo_x, lo_y = min(lo_x, max(ix, 0)), min(lo_y, max(iy, 0))
+            hi_x, hi_y = max(hi_x, min(ix + wp + 1, w)), max(hi_y, min(iy + win + 1, h))
+        if lo_x >= hi_x or lo_y >= hi_y:  # no window on this level: one pixel, never read
+            lo_x, lo_y, hi_x, hi_y = 0, 0, 1, 1
+        out[level, 0], out[level, 1] = h, w
+        out[level, 2], out[level, 3], out[level, 4], out[level, 5] = lo_x, lo_y, hi_x, hi_y
+    return out
+
+
+@kernel
+def track_points(prev_lv, next_lv, x0, y0, width, height, prev_pts, guess_pts, win, max_count, eps_sq, min_eig):
     """Where the N points ``prev_pts (N, 2)`` float32 of the previous frame went in the next one,
     starting from ``guess_pts (N, 2)`` float32 (OpenCV's ``OPTFLOW_USE_INITIAL_FLOW``), in px of the
-    finest level.  ``prev_lv``, ``next_lv``: the two pyramids (tuples of uint8 images, finest first);
-    the finest level is the box of ``dx_lv[0]``'s size at column ``x0``, row ``y0`` of the first
-    image (the frames themselves: no copy of the crop), the coarser ones are whole.  ``dx_lv``,
-    ``dy_lv``: the previous pyramid's Scharr derivatives (int16, each its level's size); ``win``: the
-    square window's side; ``max_count``, ``eps_sq``: at most so many iterations a level, stop on a
-    squared step of at most ``eps_sq`` px^2; ``min_eig``: the smallest eigenvalue (per pixel) below
-    which a point fails.  Returns the points (N, 2) float32 and whether each was tracked (N,) bool."""
+    finest level.  ``prev_lv``, ``next_lv``: the two pyramids (tuples of uint8 images, finest first,
+    :func:`pipelines.tracking.flow_pyramid.levels`); the finest level is the ``width x height`` box
+    at column ``x0``, row ``y0`` of the first image (the frames themselves: no copy of the crop),
+    the coarser ones are whole.  The previous pyramid's derivatives are computed here, over the
+    boxes its windows read (:func:`derivative_boxes`, :func:`scharr_box`).  ``win``: the square
+    window's side; ``max_count``, ``eps_sq``: at most so many iterations a level, stop on a squared
+    step of at most ``eps_sq`` px^2; ``min_eig``: the smallest eigenvalue (per pixel) below which a
+    point fails.  Returns the points (N, 2) float32 and whether each was tracked (N,) bool."""
     n = prev_pts.shape[0]
     min_eig = np.float32(min_eig)  # OpenCV compares in float
     out = guess_pts.copy()
@@ -224,9 +299,20 @@ def track_points(prev_lv, dx_lv, dy_lv, next_lv, x0, y0, prev_pts, guess_pts, wi
     wY = np.zeros((win, wp), np.int16)
     area2 = np.float32(2 * win * win)
     top = len(prev_lv) - 1
+    sizes = np.empty((top + 1, 2), np.int64)
+    for level in range(top + 1):
+        sizes[level, 0], sizes[level, 1] = (height, width) if level == 0 else prev_lv[level].shape
+    boxes = derivative_boxes(prev_pts, sizes, win)
+    dxs, dys = [], []
+    for level in range(top + 1):
+        h, w, bx0, by0, bx1, by1 = boxes[level]
+        dxs.append(np.empty((by1 - by0, bx1 - bx0), np.int16))
+        dys.append(np.empty((by1 - by0, bx1 - bx0), np.int16))
+        ox, oy = (x0, y0) if level == 0 else (0, 0)
+        scharr_box(prev_lv[level], ox, oy, h, w, bx0, by0, bx1, by1, dxs[level], dys[level])
     for level in range(top, -1, -1):
-        img, dx, dy, jmg = prev_lv[level], dx_lv[level], dy_lv[level], next_lv[level]
-        h, w = dx.shape
+        img, dx, dy, jmg = prev_lv[level], dxs[level], dys[level], next_lv[level]
+        h, w, dox, doy = boxes[level, 0], boxes[level, 1], boxes[level, 2], boxes[level, 3]
         ox, oy = (x0, y0) if level == 0 else (0, 0)
         scale = np.float32(1.0 / (1 << level))
         for i in range(n):
@@ -243,9 +329,9 @@ def track_points(prev_lv, dx_lv, dy_lv, next_lv, x0, y0, prev_pts, guess_pts, wi
                 continue
             wt = _weights(np.float32(px - np.float32(ix)), np.float32(py - np.float32(iy)))
             if _inside(ix, iy, wp, win, h, w):
-                i11, i12, i22 = _window_inside(img, ox, oy, dx, dy, ix, iy, win, wt, wI, wX, wY)
+                i11, i12, i22 = _window_inside(img, ox, oy, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
             else:
-                i11, i12, i22 = _window_border(img, ox, oy, h, w, dx, dy, ix, iy, win, wt, wI, wX, wY)
+                i11, i12, i22 = _window_border(img, ox, oy, h, w, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
             a11, a12, a22 = np.float32(i11) * FLT_SCALE, np.float32(i12) * FLT_SCALE, np.float32(i22) * FLT_SCALE
             det = a11 * a22 - a12 * a12
             min_e = (a22 + a11 - np.sqrt((a11 - a22) * (a11 - a22) + np.float32(4.0) * a12 * a12)) / area2

@@ -206,8 +206,7 @@ class Run:
         x0, y0, x1, y1, pts, init = fk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
         prev = fp.levels(self.prev_gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
         nxt = fp.levels(gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-        dx, dy = fp.derivatives(prev)
-        out, ok = lk.track_points((self.prev_gray, *prev[1:]), dx, dy, (gray, *nxt[1:]), x0, y0, pts, init,
+        out, ok = lk.track_points((self.prev_gray, *prev[1:]), (gray, *nxt[1:]), x0, y0, x1 - x0, y1 - y0, pts, init,
                                   FLOW_WIN_PX, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
         return fk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 

@@ -39,8 +39,7 @@ def ours(prev, nxt, pts, guess, win=FLOW_WIN_PX, levels=FLOW_LEVELS, box=None):
     x0, y0, x1, y1 = box or (0, 0, prev.shape[1], prev.shape[0])
     p = fp.levels(prev[y0:y1, x0:x1], win, levels)
     n = fp.levels(nxt[y0:y1, x0:x1], win, len(p) - 1)
-    dx, dy = fp.derivatives(p)
-    return lk.track_points((prev, *p[1:]), dx, dy, (nxt, *n[1:]), x0, y0, pts.astype(np.float32),
+    return lk.track_points((prev, *p[1:]), (nxt, *n[1:]), x0, y0, x1 - x0, y1 - y0, pts.astype(np.float32),
                            guess.astype(np.float32), win, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
 
 
@@ -176,3 +175,31 @@ def test_points_that_leave_the_frame_fail_like_opencv(seed):
     want = opencv(img, nxt, pts, guess)
     assert not want[1].all()
     assert_agree(ours(img, nxt, pts, guess), want)
+
+
+def test_scharr_box_equals_cv2_scharr_of_the_whole_level():
+    img = texture(90, 120, seed=6)
+    whole_x, whole_y = cv2.Scharr(img, cv2.CV_16S, 1, 0), cv2.Scharr(img, cv2.CV_16S, 0, 1)
+    frame = cv2.copyMakeBorder(img, 7, 5, 11, 3, cv2.BORDER_CONSTANT, value=255)  # the level inside a frame
+    for bx0, by0, bx1, by1 in [(0, 0, 120, 90), (10, 20, 50, 60), (0, 0, 1, 1), (119, 89, 120, 90), (0, 40, 33, 90)]:
+        dx = np.empty((by1 - by0, bx1 - bx0), np.int16)
+        dy = np.empty_like(dx)
+        lk.scharr_box(frame, 11, 7, 90, 120, bx0, by0, bx1, by1, dx, dy)
+        np.testing.assert_array_equal(dx, whole_x[by0:by1, bx0:bx1])
+        np.testing.assert_array_equal(dy, whole_y[by0:by1, bx0:bx1])
+    tiny = texture(1, 5, seed=1)  # one row: OpenCV reflects onto the row itself
+    dx = np.empty((1, 5), np.int16)
+    dy = np.empty_like(dx)
+    lk.scharr_box(tiny, 0, 0, 1, 5, 0, 0, 5, 1, dx, dy)
+    np.testing.assert_array_equal(dx, cv2.Scharr(tiny, cv2.CV_16S, 1, 0))
+    np.testing.assert_array_equal(dy, cv2.Scharr(tiny, cv2.CV_16S, 0, 1))
+
+
+def test_derivative_boxes_are_the_windows_of_the_points():
+    pts = np.float32([[100.0, 80.0], [130.5, 95.25]])
+    boxes = lk.derivative_boxes(pts, np.array([[300, 400], [150, 200], [75, 100]]), 31)
+    # finest level: corners floor(p - 15), the padded row of 32 and its +1 neighbour, 31 rows and +1
+    np.testing.assert_array_equal(boxes[0], [300, 400, 85, 65, 115 + 33, 80 + 32])
+    np.testing.assert_array_equal(boxes[2], [75, 100, 10, 5, 17 + 33, 8 + 32])  # clipped at neither edge
+    far = lk.derivative_boxes(np.float32([[-100.0, -100.0]]), np.array([[300, 400]]), 31)
+    np.testing.assert_array_equal(far[0], [300, 400, 0, 0, 1, 1])  # no window on the level: one pixel
