@@ -124,7 +124,18 @@ class SSDTracker:
         ``work_height_px``: track on frames shrunk to that many lines when the video is taller
         (:mod:`pipelines.working_scale`: the mask, search block and thresholds are tuned for 5-8 px
         markers; positions in and out, and ``marker_diameter_px``, stay in the video's own pixels).
-        Returns a :class:`Track2D`."""
+        Returns a :class:`Track2D`.
+
+        OpenCV's worker pool is off for the whole call (:mod:`pipelines.cv_threads`: many calls on
+        small crops, the pool only spins), from before the decoding thread starts: turned off while
+        that thread's first colour conversion ran on it, the switch waited ~2.5 ms a video."""
+        with cv_threads.single_threaded():
+            return self._track(video_path, start_uv_px, start_frame, direction, progress, stop_frame, guide_groups,
+                               expected_uv_px, work_height_px)
+
+    def _track(self, video_path, start_uv_px, start_frame, direction, progress, stop_frame, guide_groups,
+               expected_uv_px, work_height_px) -> Track2D:
+        """:meth:`track` with OpenCV's pool off."""
         source = open_forward(video_path, start_frame, direction)  # probed and streamed with one open
         uv0, frames = check_request(video_path, start_uv_px, start_frame, direction, stop_frame)
         groups = check_guide_groups(guide_groups, len(uv0))
@@ -138,17 +149,16 @@ class SSDTracker:
         run = Run(self, scale.to_work(uv0), groups, expect, diameter)
         stage = f"tracking {Path(video_path).name}"
         done = 0
-        with cv_threads.single_threaded():  # many calls on small crops: the pool only spins (cv_threads)
-            for index, gray in stream_frames(video_path, frames, scale, source):
-                row = index - frames.first_frame
-                if done == 0:
-                    run.seed(gray)
-                else:
-                    run.step(gray)
-                out.uv_px[row], out.confidence[row], out.status[row] = run.uv, run.conf, run.status
-                done += 1
-                if done % PROGRESS_EVERY == 0 or done == len(frames):
-                    progress(stage, done, len(frames))
+        for index, gray in stream_frames(video_path, frames, scale, source):
+            row = index - frames.first_frame
+            if done == 0:
+                run.seed(gray)
+            else:
+                run.step(gray)
+            out.uv_px[row], out.confidence[row], out.status[row] = run.uv, run.conf, run.status
+            done += 1
+            if done % PROGRESS_EVERY == 0 or done == len(frames):
+                progress(stage, done, len(frames))
         out.settings["marker_diameter_px"] = float(run.diameter)
         check_complete(out, frames, video_path, done)
         return in_video_pixels(out, scale)

@@ -101,3 +101,23 @@ def test_tracking_in_forked_workers_does_not_hang(tmp_path):
     video = write_blob_video(tmp_path / "occ.mp4", occlusion_scene(12, hidden=(4, 8)), noise_std=2.0)
     out = run_timeboxed(_FORKED_TRACKING, [video], 120, "tracking in forked workers")
     assert ast.literal_eval(out.strip().splitlines()[-1]) == [2, 2, 1, 1]  # the parent's count, inherited
+
+
+def test_ssd_tracking_turns_the_pool_off_before_its_decoding_thread_starts(two_threads, monkeypatch):
+    """Turned off while the decoding thread's first colour conversion ran on the pool, the switch
+    waited ~2.5 ms a video: the whole call runs single-threaded, the opening included."""
+    from pipelines.tracking import ssd
+    from tests.pipelines.test_tracking_sample import front_view
+
+    path, uv, vis, _ = front_view()
+    counts = []
+    opened = ssd.open_forward
+
+    def spy(*args):
+        counts.append(cv2.getNumThreads())
+        return opened(*args)
+
+    monkeypatch.setattr(ssd, "open_forward", spy)
+    track = ssd.SSDTracker().track(path, np.where(vis[0, :, None], uv[0], np.nan), stop_frame=3)
+    assert counts == [1] and np.isfinite(track.uv_px[2]).any()
+    assert cv2.getNumThreads() == 2  # restored after the call
