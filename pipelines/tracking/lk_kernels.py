@@ -200,6 +200,39 @@ def _mismatch_border(img, ox, oy, h, wd, ix, iy, win, w, wI, wX, wY):
 
 
 @kernel
+def _window(img, ox, oy, h, w, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY):
+    """The previous window at ``ix, iy``: :func:`_window_inside` or, reaching out of the level,
+    :func:`_window_border`."""
+    if _inside(ix, iy, wI.shape[1], win, h, w):
+        return _window_inside(img, ox, oy, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
+    return _window_border(img, ox, oy, h, w, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
+
+
+@kernel
+def _mismatch(img, ox, oy, h, w, ix, iy, win, wt, wI, wX, wY):
+    """The next window's sums at ``ix, iy``: :func:`_mismatch_inside` or, reaching out of the level,
+    :func:`_mismatch_border`."""
+    if _inside(ix, iy, wI.shape[1], win, h, w):
+        return _mismatch_inside(img, ox, oy, ix, iy, win, wt, wI, wX, wY)
+    return _mismatch_border(img, ox, oy, h, w, ix, iy, win, wt, wI, wX, wY)
+
+
+@kernel
+def _corner_weights(x, y):
+    """The pixel ``ix, iy`` at or before the window corner ``x, y`` (float32) and the bilinear weights
+    of the fractions between (:func:`_weights`)."""
+    ix, iy = int(np.floor(x)), int(np.floor(y))
+    return ix, iy, _weights(np.float32(x - np.float32(ix)), np.float32(y - np.float32(iy)))
+
+
+@kernel
+def _outside(ix, iy, win, h, w):
+    """OpenCV's test that fails a point: its window's corner ``ix, iy`` lies so far out of the ``h x w``
+    level that no pixel of the window is in it."""
+    return ix < -win or ix >= w or iy < -win or iy >= h
+
+
+@kernel
 def _inside(ix, iy, wp, win, h, w):
     """Whether the padded window at ``ix, iy`` and its +1 neighbours lie in an ``h x w`` level."""
     return ix >= 0 and iy >= 0 and ix + wp + 1 <= w and iy + win + 1 <= h
@@ -322,16 +355,12 @@ def track_points(prev_lv, next_lv, x0, y0, width, height, prev_pts, guess_pts, w
             else:
                 nx, ny = out[i, 0] * np.float32(2.0), out[i, 1] * np.float32(2.0)
             out[i, 0], out[i, 1] = nx, ny
-            ix, iy = int(np.floor(px)), int(np.floor(py))
-            if ix < -win or ix >= w or iy < -win or iy >= h:
+            ix, iy, wt = _corner_weights(px, py)
+            if _outside(ix, iy, win, h, w):
                 if level == 0:
                     ok[i] = False
                 continue
-            wt = _weights(np.float32(px - np.float32(ix)), np.float32(py - np.float32(iy)))
-            if _inside(ix, iy, wp, win, h, w):
-                i11, i12, i22 = _window_inside(img, ox, oy, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
-            else:
-                i11, i12, i22 = _window_border(img, ox, oy, h, w, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
+            i11, i12, i22 = _window(img, ox, oy, h, w, dx, dy, dox, doy, ix, iy, win, wt, wI, wX, wY)
             a11, a12, a22 = np.float32(i11) * FLT_SCALE, np.float32(i12) * FLT_SCALE, np.float32(i22) * FLT_SCALE
             det = a11 * a22 - a12 * a12
             min_e = (a22 + a11 - np.sqrt((a11 - a22) * (a11 - a22) + np.float32(4.0) * a12 * a12)) / area2
@@ -343,16 +372,12 @@ def track_points(prev_lv, next_lv, x0, y0, width, height, prev_pts, guess_pts, w
             nx, ny = nx - half, ny - half
             pdx, pdy = np.float32(0.0), np.float32(0.0)
             for j in range(max_count):
-                jx, jy = int(np.floor(nx)), int(np.floor(ny))
-                if jx < -win or jx >= w or jy < -win or jy >= h:
+                jx, jy, wt = _corner_weights(nx, ny)
+                if _outside(jx, jy, win, h, w):
                     if level == 0:
                         ok[i] = False
                     break
-                wt = _weights(np.float32(nx - np.float32(jx)), np.float32(ny - np.float32(jy)))
-                if _inside(jx, jy, wp, win, h, w):
-                    ib1, ib2 = _mismatch_inside(jmg, ox, oy, jx, jy, win, wt, wI, wX, wY)
-                else:
-                    ib1, ib2 = _mismatch_border(jmg, ox, oy, h, w, jx, jy, win, wt, wI, wX, wY)
+                ib1, ib2 = _mismatch(jmg, ox, oy, h, w, jx, jy, win, wt, wI, wX, wY)
                 b1, b2 = np.float32(ib1) * FLT_SCALE, np.float32(ib2) * FLT_SCALE
                 ddx = np.float32((a12 * b2 - a22 * b1) * inv)
                 ddy = np.float32((a12 * b1 - a11 * b2) * inv)
@@ -367,6 +392,6 @@ def track_points(prev_lv, next_lv, x0, y0, width, height, prev_pts, guess_pts, w
                 pdx, pdy = ddx, ddy
             if level == 0 and ok[i]:  # OpenCV's error measure checks the end point's window once more
                 jx, jy = int(np.floor(out[i, 0] - half)), int(np.floor(out[i, 1] - half))
-                if jx < -win or jx >= w or jy < -win or jy >= h:
+                if _outside(jx, jy, win, h, w):
                     ok[i] = False
     return out, ok
