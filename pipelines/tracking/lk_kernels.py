@@ -3,10 +3,11 @@
 :meth:`pipelines.tracking.ssd_run.Run._flow_prediction`.
 
 Why not OpenCV's: its Python binding takes images only, never the pyramids it could be given in C++
-(opencv/opencv#4777), so every call built the pyramids of both crops again, with their borders and the
-first crop's derivatives: about half of a call's time on the sample.  Here the levels are made by
-``cv2.pyrDown`` and ``cv2.Scharr`` (:mod:`pipelines.tracking.flow_pyramid`) and can be kept from one
-step to the next (the frame that is "next" in one step is "previous" in the following one).
+(opencv/opencv#4777), so every call built the pyramids of both crops again, with their 31 px borders
+and the first crop's derivatives: about half of a call's time on the sample.  Here the levels are
+made by ``cv2.pyrDown`` (:mod:`pipelines.tracking.flow_pyramid`; the finest level is read from the
+frame itself) and the previous pyramid's Scharr derivatives by :func:`scharr_box`, only over the
+part its windows read (:func:`derivative_boxes`): a flow call ~0.27 -> ~0.18 ms on the sample.
 
 The arithmetic is OpenCV's: the window's bilinear weights in 14-bit fixed point, the previous
 window's values scaled by 32 and its Scharr derivatives rounded the same way, the 2 x 2 normal
@@ -17,12 +18,14 @@ computes its error measure.  Outside a level image the image is reflected (OpenC
 ``BORDER_REFLECT_101`` padding) and the derivatives are zero (``BORDER_CONSTANT``).  The sums are
 exact integers here, where OpenCV adds them as floats in SIMD lanes: on the sample's 189 flow calls
 two thirds of the points come out equal to the bit and the rest within 0.00014 px
-(tests/pipelines/tracking/test_lk_kernels.py holds them to OpenCV on real frames).
+(tests/pipelines/test_tracking_lk_kernels.py holds them to OpenCV on real frames, at the borders,
+on oscillating and departing points, flat and faint textures and small crops).
 
 A window wholly inside its level is read as one run of pixels a row, its width padded to a multiple
 of 16 (the extra column's derivatives are zero, so it adds nothing): the compiler then does each row
 in vector lanes with no scalar remainder.  Indices are unsigned there so that no negative-index
-check stands in the loop.
+check stands in the loop, and every product and sum is cast back to int32 (numba widens integer
+arithmetic to 64 bits, which halved the lanes: a window 1.25 -> 0.8 us, an iteration 0.57 -> 0.39).
 """
 
 from __future__ import annotations
