@@ -204,9 +204,10 @@ class Run:
         reach = FLOW_WINDOW_REACH_PX + FLOW_MAX_CORRECTION * self.search_half
         h, w = gray.shape
         x0, y0, x1, y1, pts, init = fk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
-        prev = fp.levels(self.prev_gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-        nxt = fp.levels(gray[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-        out, ok = lk.track_points((self.prev_gray, *prev[1:]), (gray, *nxt[1:]), x0, y0, x1 - x0, y1 - y0, pts, init,
+        before, now = np.ascontiguousarray(self.prev_gray), np.ascontiguousarray(gray)  # one layout per tuple
+        prev = fp.levels(before[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
+        nxt = fp.levels(now[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
+        out, ok = lk.track_points((before, *prev[1:]), (now, *nxt[1:]), x0, y0, x1 - x0, y1 - y0, pts, init,
                                   FLOW_WIN_PX, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
         return fk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 

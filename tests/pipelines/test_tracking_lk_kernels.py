@@ -203,3 +203,28 @@ def test_derivative_boxes_are_the_windows_of_the_points():
     np.testing.assert_array_equal(boxes[2], [75, 100, 10, 5, 17 + 33, 8 + 32])  # clipped at neither edge
     far = lk.derivative_boxes(np.float32([[-100.0, -100.0]]), np.array([[300, 400]]), 31)
     np.testing.assert_array_equal(far[0], [300, 400, 0, 0, 1, 1])  # no window on the level: one pixel
+
+
+def test_the_flow_takes_frames_that_are_views_of_larger_arrays(sample_frames):
+    """A frame that is a view (not contiguous) gives the flow of its copy: the pyramid tuples the
+    kernel takes need one array layout."""
+    from pipelines.tracking import SSDTracker
+    from pipelines.tracking.ssd_run import Run
+
+    frames, uv, vis = sample_frames
+    seen = np.flatnonzero(vis[0] & vis[1])
+    start = np.where(vis[0, :, None], uv[0], np.nan)
+
+    def view(frame):
+        big = np.zeros((frame.shape[0] + 6, frame.shape[1] + 8), np.uint8)
+        big[3:-3, 4:-4] = frame
+        return big[3:-3, 4:-4]
+
+    got = []
+    for wrap in (np.ascontiguousarray, view):
+        run = Run(SSDTracker(), start, np.zeros(len(start), int))
+        run.prev_gray = wrap(frames[0])
+        got.append(run._flow_prediction(wrap(frames[1]), uv[0][seen], seen))
+    assert not view(frames[0]).flags.c_contiguous
+    np.testing.assert_array_equal(got[0], got[1])
+    assert np.abs(got[0] - uv[1][seen]).max() < 1.0  # and it is the flow: the markers' next positions
