@@ -48,7 +48,8 @@ ROW_LANES = 16
 
 @kernel
 def _reflect(p, n):
-    """``p`` reflected into ``[0, n)`` without repeating the edge (``BORDER_REFLECT_101``)."""
+    """``p`` reflected into ``[0, n)`` without repeating the edge (``BORDER_REFLECT_101``; one step
+    beyond, what ``calcSharrDeriv`` does at a level's edges too)."""
     if n == 1:
         return 0
     while p < 0 or p >= n:
@@ -242,16 +243,6 @@ def _inside(ix, iy, wp, win, h, w):
 
 
 @kernel
-def _edge(x, n):
-    """A neighbour index one step beyond ``[0, n)`` reflected back (OpenCV's ``calcSharrDeriv`` border)."""
-    if x < 0:
-        return 1 if n > 1 else 0
-    if x >= n:
-        return n - 2 if n > 1 else 0
-    return x
-
-
-@kernel
 def scharr_box(img, ox, oy, h, w, bx0, by0, bx1, by1, dx, dy):
     """The Scharr derivatives of an ``h x w`` level (its pixel ``(x, y)`` at ``img[oy + y, ox + x]``,
     reflected at its edges) over the box ``bx0 <= x < bx1, by0 <= y < by1`` into ``dx``, ``dy``
@@ -265,12 +256,12 @@ def scharr_box(img, ox, oy, h, w, bx0, by0, bx1, by1, dx, dy):
     lo, hi = max(0, 1 - bx0), min(n + 2, w - bx0 + 1)  # the columns bx0 - 1 + k inside the level
     three, ten = np.int32(3), np.int32(10)
     for y in range(by0, by1):
-        rm = np.uint64((oy + _edge(y - 1, h)) * si + ox)
+        rm = np.uint64((oy + _reflect(y - 1, h)) * si + ox)
         r0 = np.uint64((oy + y) * si + ox)
-        rp = np.uint64((oy + _edge(y + 1, h)) * si + ox)
+        rp = np.uint64((oy + _reflect(y + 1, h)) * si + ox)
         for k in range(n + 2):
             if k < lo or k >= hi:
-                c = np.uint64(_edge(bx0 - 1 + k, w))
+                c = np.uint64(_reflect(bx0 - 1 + k, w))
             else:
                 c = np.uint64(bx0 - 1 + k)
             a, b, e = np.int32(fi[rm + c]), np.int32(fi[r0 + c]), np.int32(fi[rp + c])
