@@ -41,9 +41,8 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
     disc only."""
     n, p = patch.shape[0], patch.shape[1]
     out = np.empty((n, 6))
-    blob = np.zeros((p, p), np.bool_)
     seen = np.zeros((p, p), np.bool_)
-    grown = np.zeros((p, p), np.bool_)  # the blob's 3 x 3 dilation
+    grown = np.zeros((p, p), np.bool_)  # the blob's 3 x 3 dilation (its pixels are not kept: moments summed)
     frontier = np.empty((p * p, 2), np.int64)
     nxt = np.empty((p * p, 2), np.int64)
     ring_vals = np.empty(p * p)
@@ -58,7 +57,6 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
             for c in range(half - 1, half + 2):
                 peak = max(peak, x[r, c])
         thr = shape_level * peak
-        blob[:, :] = False
         seen[:, :] = False
         grown[:, :] = False
         area = 0.0
@@ -68,8 +66,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
         frontier[0, 0], frontier[0, 1] = half, half
         seen[half, half] = True
         if x[half, half] >= thr:
-            nxt[0, 0], nxt[0, 1] = half, half
-            _add_pixel(blob, grown, half, half, p)
+            _dilate_at(grown, half, half, p)
             area += 1.0
         for _ in range(steps):
             nn = 0
@@ -82,7 +79,7 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
                             continue
                         if x[r, c] >= thr and dist[r, c] <= reach_px:
                             seen[r, c] = True
-                            _add_pixel(blob, grown, r, c, p)
+                            _dilate_at(grown, r, c, p)
                             dx, dy = c - half, r - half
                             area += 1.0
                             sx += dx
@@ -149,9 +146,9 @@ def measure_blobs(patch, half, reach_px, steps, shape_level, ring_level, ring_pe
 
 
 @kernel
-def _add_pixel(blob, grown, r, c, p):
-    """Pixel ``(r, c)`` joins the blob; its 3 x 3 neighbourhood (inside the ``p x p`` patch) the dilation."""
-    blob[r, c] = True
+def _dilate_at(grown, r, c, p):
+    """Pixel ``(r, c)`` joins the blob: its 3 x 3 neighbourhood (inside the ``p x p`` patch) joins the
+    blob's dilation ``grown``."""
     for rr in range(max(r - 1, 0), min(r + 2, p)):
         for cc in range(max(c - 1, 0), min(c + 2, p)):
             grown[rr, cc] = True
