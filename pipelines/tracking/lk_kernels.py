@@ -274,6 +274,13 @@ def scharr_box(img, ox, oy, h, w, bx0, by0, bx1, by1, dx, dy):
 
 
 @kernel
+def _window_shape(win):
+    """A ``win`` px window's half width (float32, OpenCV's ``halfWin``) and its rows' padded width
+    (a multiple of ``ROW_LANES``)."""
+    return np.float32((win - 1) * 0.5), (win + ROW_LANES - 1) // ROW_LANES * ROW_LANES
+
+
+@kernel
 def _corner(p, scale, half):
     """The top-left pixel of the window around ``p`` (float32, finest-level px) on a level of ``scale``."""
     return int(np.floor(p * scale - half))
@@ -285,8 +292,7 @@ def derivative_boxes(prev_pts, sizes, win):
     (exclusive ends) that holds every pixel the windows of the points ``prev_pts (N, 2)`` float32
     read derivatives from (the padded row and its +1 neighbours), clipped to the level; (L, 6)
     int64.  Derivatives outside it are never read."""
-    half = np.float32((win - 1) * 0.5)
-    wp = (win + ROW_LANES - 1) // ROW_LANES * ROW_LANES
+    half, wp = _window_shape(win)
     out = np.zeros((sizes.shape[0], 6), np.int64)
     for level in range(sizes.shape[0]):
         h, w = sizes[level, 0], sizes[level, 1]
@@ -319,8 +325,7 @@ def track_points(prev_lv, next_lv, x0, y0, width, height, prev_pts, guess_pts, w
     min_eig = np.float32(min_eig)  # OpenCV compares in float
     out = guess_pts.copy()
     ok = np.ones(n, np.bool_)
-    half = np.float32((win - 1) * 0.5)
-    wp = (win + ROW_LANES - 1) // ROW_LANES * ROW_LANES
+    half, wp = _window_shape(win)
     wI = np.zeros((win, wp), np.int16)
     wX = np.zeros((win, wp), np.int16)
     wY = np.zeros((win, wp), np.int16)
