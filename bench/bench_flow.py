@@ -3,7 +3,7 @@
 The production tracker (with the lip guides) runs on the capture's first units and every flow call
 it makes is recorded: the crop's box of the two frames, the points and their guesses.  Both flows
 then run on exactly those calls with the tracker's settings: ours as the tracker calls it
-(``flow_pyramid.levels`` on the crops, ``lk_kernels.track_points``), OpenCV's on the two crops (what
+(``flow_pyramid.crop_flow``), OpenCV's on the two crops (what
 the tracker called until the twelfth round: its Python binding takes no prebuilt pyramids, so it
 builds both again every call).  Printed: how many points and failures agree, the largest and the
 99th percentile difference of the tracked positions (px), and each flow's CPU per call (this
@@ -18,6 +18,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -32,13 +33,7 @@ from pipelines import cv_threads  # noqa: E402
 from pipelines.tracking import SSDTracker, ssd_run  # noqa: E402
 from pipelines.tracking import flow_pyramid as fp  # noqa: E402
 from pipelines.tracking.guides import lip_guide_groups  # noqa: E402
-from pipelines.tracking.ssd_params import (  # noqa: E402
-    FLOW_EPSILON_PX,
-    FLOW_ITERATIONS,
-    FLOW_LEVELS,
-    FLOW_MIN_EIGENVALUE,
-    FLOW_WIN_PX,
-)
+from pipelines.tracking.ssd_params import FLOW_EPSILON_PX, FLOW_ITERATIONS, FLOW_LEVELS, FLOW_WIN_PX  # noqa: E402
 
 #: CPU timings are the best of this many passes over every recorded call.
 REPEATS = 7
@@ -46,36 +41,30 @@ REPEATS = 7
 
 def record_calls(capture: Path, units: int) -> list[tuple]:
     """Every flow call of the production tracker (with guides) on the first ``units`` units: (previous
-    frame, frame, x0, y0, x1, y1, points, guesses), the points relative to the box, (N, 2) float32."""
+    frame, frame, box (x0, y0, x1, y1), points, guesses), the points relative to the box, (N, 2)
+    float32 (:func:`pipelines.tracking.flow_pyramid.crop_flow`'s arguments)."""
     videos, names = capture_videos(capture, max_units=units)
     groups = lip_guide_groups(names)
     calls = []
-    kernel = ssd_run.lk.track_points
 
-    def spy(prev_lv, next_lv, x0, y0, width, height, pts, guess, *args):
-        calls.append((prev_lv[0], next_lv[0], x0, y0, x0 + width, y0 + height, pts.copy(), guess.copy()))
-        return kernel(prev_lv, next_lv, x0, y0, width, height, pts, guess, *args)
+    def spy(before, now, box, pts, guess):
+        calls.append((before, now, box, pts.copy(), guess.copy()))
+        return fp.crop_flow(before, now, box, pts, guess)
 
-    ssd_run.lk.track_points = spy
+    ssd_run.fp = SimpleNamespace(crop_flow=spy)
     try:
         tracker = SSDTracker()
         for path, truth, visible in videos:
             tracker.track(path, np.where(visible[0, :, None], truth[0], np.nan), guide_groups=groups)
     finally:
-        ssd_run.lk.track_points = kernel
+        ssd_run.fp = fp
     return calls
 
 
-def ours(prev, nxt, x0, y0, x1, y1, pts, guess):
-    p = fp.levels(prev[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-    n = fp.levels(nxt[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-    return ssd_run.lk.track_points((prev, *p[1:]), (nxt, *n[1:]), x0, y0, x1 - x0, y1 - y0, pts, guess,
-                                   FLOW_WIN_PX, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
-
-
-def opencv(prev, nxt, x0, y0, x1, y1, pts, guess):
+def opencv(before, now, box, pts, guess):
+    x0, y0, x1, y1 = box
     out, ok, _ = cv2.calcOpticalFlowPyrLK(
-        prev[y0:y1, x0:x1], nxt[y0:y1, x0:x1], pts.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
+        before[y0:y1, x0:x1], now[y0:y1, x0:x1], pts.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
         winSize=(FLOW_WIN_PX, FLOW_WIN_PX), maxLevel=FLOW_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, FLOW_ITERATIONS, FLOW_EPSILON_PX))
     return out.reshape(-1, 2), ok.ravel().astype(bool)
@@ -102,14 +91,14 @@ def main() -> None:
     with cv_threads.single_threaded():  # as the tracker runs both
         diffs, failed_both, status_differ, points = [], 0, 0, 0
         for call in calls:
-            (a, ok_a), (b, ok_b) = ours(*call), opencv(*call)
+            (a, ok_a), (b, ok_b) = fp.crop_flow(*call), opencv(*call)
             points += len(ok_a)
             status_differ += int((ok_a != ok_b).sum())
             failed_both += int((~ok_a & ~ok_b).sum())
             both = ok_a & ok_b
             diffs.append(np.abs(a[both] - b[both]).max(axis=1))
         d = np.concatenate(diffs)
-        ms_ours, ms_cv = cpu_per_call_ms(ours, calls), cpu_per_call_ms(opencv, calls)
+        ms_ours, ms_cv = cpu_per_call_ms(fp.crop_flow, calls), cpu_per_call_ms(opencv, calls)
     print(f"{len(calls)} flow calls, {points} points ({points / len(calls):.1f} a call); "
           f"failures: {failed_both} in both, {status_differ} in one only")
     print(f"tracked by both: {len(d)}; equal to the bit {np.mean(d == 0):.1%}; difference p99 "

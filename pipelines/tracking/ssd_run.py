@@ -14,7 +14,6 @@ import numpy as np
 from db.errors import InputError
 from pipelines.tracking import flow_kernels as fk
 from pipelines.tracking import flow_pyramid as fp
-from pipelines.tracking import lk_kernels as lk
 from pipelines.tracking import patches as pt
 from pipelines.tracking import step_kernels as sk
 from pipelines.tracking.base import FrameRange, Track2D, TrackStatus
@@ -22,11 +21,8 @@ from pipelines.tracking.guides import ANY_GROUP, GUIDE_NEIGHBOURS, guide_order
 from pipelines.tracking.identity import SAME_BLOB_FRACTION, all_apart, resolve_conflicts
 from pipelines.tracking.ssd_follow import follow, quick_match
 from pipelines.tracking.ssd_params import (
-    FLOW_EPSILON_PX,
-    FLOW_ITERATIONS,
     FLOW_LEVELS,
     FLOW_MAX_CORRECTION,
-    FLOW_MIN_EIGENVALUE,
     FLOW_WIN_PX,
     GUIDE_DIRECTION_MIN_PX,
     MAX_GUIDE_ACROSS,
@@ -204,11 +200,7 @@ class Run:
         reach = FLOW_WINDOW_REACH_PX + FLOW_MAX_CORRECTION * self.search_half
         h, w = gray.shape
         x0, y0, x1, y1, pts, init = fk.flow_crop(self.uv[index], fallback, reach, 2**FLOW_LEVELS, w, h)
-        before, now = np.ascontiguousarray(self.prev_gray), np.ascontiguousarray(gray)  # one layout per tuple
-        prev = fp.levels(before[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-        nxt = fp.levels(now[y0:y1, x0:x1], FLOW_WIN_PX, FLOW_LEVELS)
-        out, ok = lk.track_points((before, *prev[1:]), (now, *nxt[1:]), x0, y0, x1 - x0, y1 - y0, pts, init,
-                                  FLOW_WIN_PX, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
+        out, ok = fp.crop_flow(self.prev_gray, gray, (x0, y0, x1, y1), pts, init)
         return fk.flow_result(out, ok, x0, y0, fallback, FLOW_MAX_CORRECTION * self.search_half)
 
     def _carry_predictions(self, new_uv: np.ndarray, old_uv: np.ndarray, old_seen: np.ndarray,

@@ -16,7 +16,6 @@ from pipelines.tracking.ssd_params import (
     FLOW_EPSILON_PX,
     FLOW_ITERATIONS,
     FLOW_LEVELS,
-    FLOW_MIN_EIGENVALUE,
     FLOW_WIN_PX,
 )
 from pipelines.video import iter_frames
@@ -34,13 +33,11 @@ def opencv(prev, nxt, pts, guess, win=FLOW_WIN_PX, levels=FLOW_LEVELS):
     return out.reshape(-1, 2), ok.ravel().astype(bool)
 
 
-def ours(prev, nxt, pts, guess, win=FLOW_WIN_PX, levels=FLOW_LEVELS, box=None):
-    """Ours on the ``box`` (x0, y0, x1, y1) of the two frames (default: all of them), points in box px."""
-    x0, y0, x1, y1 = box or (0, 0, prev.shape[1], prev.shape[0])
-    p = fp.levels(prev[y0:y1, x0:x1], win, levels)
-    n = fp.levels(nxt[y0:y1, x0:x1], win, len(p) - 1)
-    return lk.track_points((prev, *p[1:]), (nxt, *n[1:]), x0, y0, x1 - x0, y1 - y0, pts.astype(np.float32),
-                           guess.astype(np.float32), win, FLOW_ITERATIONS, FLOW_EPSILON_PX**2, FLOW_MIN_EIGENVALUE)
+def ours(prev, nxt, pts, guess, box=None):
+    """The tracker's flow on the ``box`` (x0, y0, x1, y1) of the two frames (default: all of them),
+    points in box px."""
+    box = box or (0, 0, prev.shape[1], prev.shape[0])
+    return fp.crop_flow(prev, nxt, box, pts.astype(np.float32), guess.astype(np.float32))
 
 
 def assert_agree(a, b):
