@@ -16,7 +16,8 @@ Method (docs/preview.md has the figures):
    the upper-lip markers.  Each vertex takes the upper one (``upperness`` 1) or the lower one (0).
    Between the mouth corners: on a mesh with its own cut slit (boundary edges at the lips), by which
    lip the vertex is connected to (graph distance over the mesh edges to the vertices nearest the
-   upper and the lower lip markers, so the mesh splits along its cut); on a closed mesh, by which side
+   upper and the lower lip markers on their own side of the cut, and to the cut's own two rows, told
+   apart by the side their triangles lie on; so the mesh splits along its cut); on a closed mesh, by which side
    of the neutral slit line (midway between the inner upper and lower lip rows) it lies on.  Beyond
    the corners the two blend over a band that widens with the distance from the corner, so the cheeks
    stay whole.  Triangles of
@@ -128,15 +129,35 @@ def _mouth_cut_vertices(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRo
 def _side_by_connection(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRoles,
                         fallback: np.ndarray) -> np.ndarray:
     """1 where a vertex is nearer (over the mesh edges) to an upper-lip marker than to a lower-lip
-    one, 0 where nearer a lower one; ``fallback`` where neither lies within LIP_GRAPH_LIMIT_MM."""
+    one, 0 where nearer a lower one; ``fallback`` where neither lies within LIP_GRAPH_LIMIT_MM.
+
+    The two rows of the cut coincide at the neutral, so the vertex nearest an inner-lip marker may be
+    the other lip's copy of the slit row (a measured neutral is a fraction of a mm off; on a coarse
+    mesh the slit row is the nearest row): each lip grows from the vertices nearest its markers on
+    its own side of the cut, off the cut, and from the cut vertices whose triangles all lie on its side
+    (an upper-lip copy has its triangles above it; the joined corners, with triangles on both sides,
+    seed neither)."""
     edges = _edges(faces)
     length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1) + 1e-9
     v = len(vertices)
     graph = coo_matrix((length, (edges[:, 0], edges[:, 1])), shape=(v, v)).tocsr()
-    tree = cKDTree(vertices)
+    cut = _mouth_cut_vertices(vertices, faces, roles)
+    off_cut = np.ones(v, dtype=bool)
+    off_cut[cut] = False
+    order = np.argsort(vertices[cut, 0], kind="stable")
+    cut_y = np.interp(vertices[:, 0], vertices[cut[order], 0], vertices[cut[order], 1])
+    height = vertices[:, 1] - cut_y  # above the mesh's own cut > 0
+    tri_y = vertices[faces, 1].mean(axis=1)
+    lowest = np.full(v, np.inf)
+    highest = np.full(v, -np.inf)
+    np.minimum.at(lowest, faces.ravel(), np.repeat(tri_y, 3))
+    np.maximum.at(highest, faces.ravel(), np.repeat(tri_y, 3))
+    cut_side = np.where(lowest[cut] > vertices[cut, 1], 1.0, np.where(highest[cut] < vertices[cut, 1], -1.0, 0.0))
     reach = []
-    for code in (UPPER, LOWER):
-        seeds = np.unique(tree.query(roles.neutral_mm[roles.lip_side == code])[1])
+    for code, sign in ((UPPER, 1.0), (LOWER, -1.0)):
+        pool = np.flatnonzero(off_cut & (sign * height >= 0))
+        nearest = pool[cKDTree(vertices[pool]).query(roles.neutral_mm[roles.lip_side == code])[1]]
+        seeds = np.unique(np.concatenate([nearest, cut[cut_side == sign]]))
         reach.append(dijkstra(graph, directed=False, indices=seeds, min_only=True, limit=LIP_GRAPH_LIMIT_MM))
     up, lo = reach
     out = fallback.copy()

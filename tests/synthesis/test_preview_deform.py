@@ -234,3 +234,21 @@ def test_gaussian_kernel_also_interpolates_the_markers(head):
     out = d.deform(xyz)[len(head.mesh.vertices_mm):]
     moving = ~LAYOUT.rigid_mask
     np.testing.assert_allclose(out[moving], xyz[moving], atol=1e-5)
+
+
+def test_a_cut_slit_splits_right_when_inner_lip_markers_sit_next_to_it():
+    """A measured neutral puts the inner-lip markers a fraction of a mm from the slit, where the two
+    coincident rows of the cut are the nearest vertices: each lip must still get its own copy (else
+    one lip's edge moves with the other and a flap tears across the open mouth)."""
+    verts, faces, upper_row, lower_row = _cut_plane()
+    neutral = LAYOUT.neutral_mm.copy()
+    neutral[:, 2] = 95.0
+    for k, name in enumerate(NAMES):
+        if name.startswith("lip_inner_upper"):
+            neutral[k, 1] = -65.0 + 0.4
+        elif name.startswith("lip_inner_lower"):
+            neutral[k, 1] = -65.0 - 0.4
+    d = FaceDeformer(verts, neutral, marker_names=NAMES, faces=faces)
+    inside = np.abs(verts[upper_row, 0]) < 20
+    assert np.all(d.upperness[upper_row[inside]] == 1.0)
+    assert np.all(d.upperness[lower_row[inside]] == 0.0)
