@@ -39,18 +39,21 @@ SIZE = (640, 480)
 
 
 def synthetic_head(layout):
-    """(FaceMesh, neutral (K, 3), truth deformer, marker map) of the synthetic speaker, or None."""
+    """(FaceMesh, neutral (K, 3), truth deformer, marker map, head, shipped FaceMesh) of the synthetic
+    speaker, or None.  The first mesh is the speaker's own full head (the accuracy reference); the last
+    is the skin a capture ships as face_mesh.ply (what the preview draws: the speed figures)."""
     try:
         from db.records import FaceMesh
         from synthetic_speaker.deform import Deformer
-        from synthetic_speaker.head_mesh import build_head
+        from synthetic_speaker.head_mesh import build_head, face_mesh_surface
         from synthetic_speaker.markers import attach_markers
     except ImportError:
         return None
     head = build_head()
     markers = attach_markers(head, layout)
+    shipped_v, shipped_f = face_mesh_surface()
     return (FaceMesh(vertices_mm=head.vertices_mm, faces=head.faces), markers.centre @ head.vertices_mm,
-            Deformer(head), markers, head)
+            Deformer(head), markers, head, FaceMesh(vertices_mm=shipped_v, faces=shipped_f))
 
 
 def talking(neutral: np.ndarray, names: list[str], frames: int) -> np.ndarray:
@@ -157,7 +160,7 @@ def accuracy(synth, names) -> None:
     from synthetic_speaker.articulation import PARAM_INDEX, P
     from synthetic_speaker.head_mesh import SKIN
 
-    mesh, neutral, truth, markers, head = synth
+    mesh, neutral, truth, markers, head, _ = synth
     deformer = FaceDeformer(mesh.vertices_mm, neutral, marker_names=names, faces=mesh.faces)
     skin = (head.part == SKIN) & (mesh.vertices_mm[:, 2] > 20.0)
     poses = {"open (jaw 12 deg, aperture 14 mm)": {"jaw_deg": 12, "lip_aperture_mm": 14},
@@ -188,7 +191,7 @@ def main() -> None:
     cases = [("stand-in head", standin.mesh, standin.neutral_mm)]
     synth = synthetic_head(layout)
     if synth is not None:
-        cases.append(("synthetic speaker head", synth[0], synth[1]))
+        cases.append(("synthetic speaker head", synth[5], synth[1]))
     cases.append(("marker puppet", None, standin.neutral_mm))
     print(f"{'scene':24s} {'vertices':>9s} {'view':>14s} {'frames/s':>9s} {'x real time @25':>16s}")
     for label, mesh, neutral in cases:

@@ -26,6 +26,7 @@ from db.phones import nearest_syllables, normalize_syllable, phone
 from db.progress import Progress, silent
 from db.schema import software_version
 from db.visemes import default_grouping, example_character
+from synthetic_speaker import head_mesh as hm
 from synthetic_speaker import motion as mo
 from synthetic_speaker.board import BoardSpec
 from synthetic_speaker.imaging import distortion_margin_px
@@ -267,6 +268,6 @@ def generate_capture(request: SampleRequest, progress: Progress = silent) -> Pat
                     units=results["unit"], sentences=results["sentence"], board_R=board_R, board_t_mm=board_t,
                     face_vertices_mm=face_v, face_faces=face_f,
                     param_names=speaker.param_names, marker_diameter_mm=speaker.markers.diameter_mm)
-        write_ply(tmp / "face_mesh.ply", face_v, face_f)
+        write_ply(tmp / "face_mesh.ply", *hm.face_mesh_surface())
         progress("writing truth", 1, 1)
     return out

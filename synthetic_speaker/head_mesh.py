@@ -28,6 +28,11 @@ from synthetic_speaker import head_shape as hs
 SKIN, LIP_STRIP, TEETH_UPPER, TEETH_LOWER, CAVITY = 0, 1, 2, 3, 4
 #: Depth of the lips' inner surfaces behind the slit, mm (sampled at these distances).
 LIP_STRIP_DEPTHS_MM = (0.6, 1.6, 3.2, 5.5, 8.0)
+#: Grid detail of the capture's ``face_mesh.ply`` (the skin the preview draws; the videos and the truth
+#: use detail 1).  At 0.4 the rows over the lips are 2 mm apart, about 4 px in a 480 px preview: the
+#: frames look the same as at detail 1 (docs/preview.md), with a sixth of the triangles, and software
+#: OpenGL's time grows with the triangles drawn, not the pixels.
+FACE_MESH_DETAIL = 0.4
 #: Fraction of the skin texture's v range; the rest of the atlas holds solid patches.
 SKIN_V_RANGE = 0.92
 #: Atlas patches (u, v) at the centre of solid-colour squares in the top strip.
@@ -72,6 +77,12 @@ class HeadMesh:
     def normals(self, vertices: np.ndarray, accumulate=None) -> np.ndarray:
         """Unit vertex normals (V, 3) of this mesh's topology at ``vertices`` (V, 3)."""
         return vertex_normals(vertices, self.faces[self.shading_faces], accumulate)
+
+
+def face_mesh_surface() -> tuple[np.ndarray, np.ndarray]:
+    """The skin written as a capture's ``face_mesh.ply``: vertices (V, 3) mm and triangles (T, 3) of
+    the head at :data:`FACE_MESH_DETAIL` (the same surface as the speaker's, sampled more coarsely)."""
+    return build_head(FACE_MESH_DETAIL).skin_surface()
 
 
 def _axis(knots: list[tuple[float, float]], start: float, stop: float) -> np.ndarray:

@@ -26,6 +26,7 @@ from db.phones import phone
 from db.progress import Progress, silent
 from db.schema import software_version
 from db.trc_io import write_trc
+from synthetic_speaker import head_mesh as hm
 from synthetic_speaker import motion as mo
 from synthetic_speaker.generate import SPEAKER_ID, SampleRequest, sentence_plan
 from synthetic_speaker.rig import CAMERA_NAMES, HEAD_R0, HEAD_T0_MM, make_rig
@@ -128,5 +129,5 @@ def generate_mocap_capture(request: SampleRequest, fmt: str = "c3d", progress: P
                     units=results["unit"], sentences=results["sentence"], board_R=np.zeros((0, 3, 3)),
                     board_t_mm=np.zeros((0, 3)), face_vertices_mm=face_v, face_faces=face_f,
                     param_names=speaker.param_names, marker_diameter_mm=speaker.markers.diameter_mm)
-        write_ply(tmp / "face_mesh.ply", face_v, face_f)
+        write_ply(tmp / "face_mesh.ply", *hm.face_mesh_surface())
     return out

@@ -27,11 +27,13 @@ SKULL_SEMI_AXES_MM = (75.0, 112.0, 95.0)
 SKULL_CENTRE_MM = (0.0, -8.0, 9.0)
 #: Face oval (mm): centre (x, y) and semi-axes of the region the height field replaces.
 FACE_OVAL_MM = ((0.0, -35.0), (64.0, 98.0))
-#: Grid resolution (rows from pole to pole, columns around): ~22 k vertices, ~1.1 mm rows at the mouth.
-DEFAULT_GRID = (140, 160)
+#: Grid resolution (rows from pole to pole, columns around): 6.4 k vertices, crowded at the mouth (rows
+#: 0.6 mm, columns 1.5 mm apart there) and sparse on the skull: software OpenGL's frame time grows with
+#: the triangles drawn, and the mouth opening's edge is where the eye sees the grid.
+DEFAULT_GRID = (80, 80)
 #: Grid crowding (width rad, extra density): rows around the mouth's height, columns around the front.
-GRID_FOCUS_ROWS = (0.45, 2.5)
-GRID_FOCUS_COLS = (0.7, 1.5)
+GRID_FOCUS_ROWS = (0.15, 12.0)
+GRID_FOCUS_COLS = (0.4, 5.0)
 #: Height (mm) of the mouth the rows crowd around.
 MOUTH_HEIGHT_MM = -65.0
 #: Height-field spline regularization (mm^2 kernel units): 0 would interpolate every point exactly.
