@@ -29,9 +29,11 @@ from db.layout import Layout, builtin_layouts, load_layout
 from db.progress import Progress, silent
 from synthesis.preview.renderer import PreviewRenderer
 
-#: x264 constant rate factor (0 lossless .. 51 worst; 18-23 looks clean) and speed preset.
+#: x264 constant rate factor (0 lossless .. 51 worst; 18-23 looks clean) and speed preset.  ``ultrafast``:
+#: the encoder shares the 2 cores with software OpenGL, and at ``veryfast`` it halved the frames/s of
+#: the whole render; at the same CRF the file is about 3x larger (60 KB/s of preview), the picture alike.
 H264_CRF = 20
-H264_PRESET = "veryfast"
+H264_PRESET = "ultrafast"
 AUDIO_BITRATE = "128k"
 PROGRESS_STAGE = "rendering preview"
 
