@@ -33,7 +33,7 @@ import numpy as np
 
 from db.progress import silent
 from pipelines.detection.detect import TYPICAL_DIAMETER_PX
-from pipelines.tracking.base import Track2D, TrackRequest
+from pipelines.tracking.base import KeptFrames, Track2D, TrackRequest
 from pipelines.tracking.identity import SAME_BLOB_FRACTION
 
 
@@ -72,7 +72,8 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, request: TrackRe
     others = np.where(forward.seen[..., None], forward.uv_px, np.nan)  # (F, K, 2) forward measurements
     seen = forward.seen
     todo = sorted(found, key=lambda g: -g[2])  # latest gap end first
-    groups, height = (None, None) if request is None else (request.guide_groups, request.work_height_px)
+    groups, height, kept = ((None, None, None) if request is None
+                            else (request.guide_groups, request.work_height_px, request.kept_frames))
     while todo:
         mine, todo = _one_run(todo, seen)
         end = mine[0][2]
@@ -80,7 +81,7 @@ def backfill(tracker, video_path: str | Path, forward: Track2D, request: TrackRe
         stop = min(a for _, a, _ in mine)
         first = forward.first_frame
         back = tracker.track(video_path, TrackRequest(seed, first + end, -1, first + stop - 1, guide_groups=groups,
-                                                      work_height_px=height))
+                                                      work_height_px=height, kept_frames=kept))
         for k, a, b in mine:
             rows = np.arange(a, b)
             rows = rows[back.seen[rows - stop, k]]
@@ -101,11 +102,15 @@ def track_filled(tracker, video_path: str | Path, start_uv_px: np.ndarray, guide
     """``tracker.track(video_path, TrackRequest(start_uv_px, guide_groups=..., **request), progress)``
     (``request``: the other :class:`~pipelines.tracking.base.TrackRequest` fields by name), and for a
     forward run of the SSD tracker its gaps (of ``markers``; None = all) tracked backward
-    (:func:`backfill`).  LK is the plain comparison tracker and a backward run has no forward fill:
+    (:func:`backfill`), on the frames the forward run kept (:class:`~pipelines.tracking.base.KeptFrames`).
+    LK is the plain comparison tracker and a backward run has no forward fill:
     both are returned as run."""
+    fills = request.get("direction", 1) > 0 and getattr(tracker, "name", "") == "ssd"
+    if fills and request.get("kept_frames") is None:
+        request["kept_frames"] = KeptFrames()  # the backward runs take the forward run's frames
     asked = TrackRequest(start_uv_px, guide_groups=guide_groups, **request)
     result = tracker.track(video_path, asked, progress)
-    if asked.direction > 0 and getattr(tracker, "name", "") == "ssd":
+    if fills:
         result = backfill(tracker, video_path, result, asked, markers=markers)
     return result
 

@@ -25,6 +25,9 @@ from pipelines.runtime.read_ahead import ReadAhead, read_ahead
 
 #: Frames decoded per seek when tracking backward (memory: this many frames at once, not the video).
 BACKWARD_CHUNK_FRAMES = 32
+#: A forward run keeps at most this many bytes of its working-size frames for the backward runs of its
+#: fill (:class:`KeptFrames`; a 70-frame unit at 1280x720 is 65 MB); past it they decode again.
+KEPT_FRAMES_MAX_BYTES = 256 * 2**20
 #: Decoder threads of a forward run, which decodes in its own thread beside the tracking steps
 #: (:func:`stream_frames`): one, so that decoding keeps to the core the steps leave (OpenCV's default,
 #: one per core, races the steps for theirs: docs/benchmarks.md).
@@ -103,6 +106,8 @@ class TrackRequest:
     - ``work_height_px``: track on frames shrunk to that many lines when the video is taller
       (:mod:`pipelines.detection.working_scale`; positions in and out stay in the video's own pixels;
       None = as recorded).
+    - ``kept_frames``: frames of this video at this working size that a run adds to as it decodes and
+      takes instead of decoding again (:class:`KeptFrames`; None = decode every run).
     """
 
     start_uv_px: np.ndarray
@@ -112,6 +117,32 @@ class TrackRequest:
     guide_groups: np.ndarray | None = None
     expected_uv_px: np.ndarray | None = None
     work_height_px: int | None = None
+    kept_frames: KeptFrames | None = None
+
+
+class KeptFrames:
+    """Working-size gray frames of one video, by frame index, that a forward run decoded, for the
+    backward runs of its fill (:mod:`pipelines.tracking.backfill`): on a unit they visit most frames
+    again, and decoding and shrinking them a second time cost a quarter of a build.  The pixels are the
+    ones decoding would give.  Keeps frames up to ``max_bytes``."""
+
+    def __init__(self, max_bytes: int = KEPT_FRAMES_MAX_BYTES):
+        self.max_bytes = int(max_bytes)
+        self._frames: dict[int, np.ndarray] = {}
+        self._bytes = 0
+
+    def keep(self, index: int, gray: np.ndarray) -> None:
+        """Keep frame ``index`` (not copied: decoded frames are never written to) while there is room."""
+        if index not in self._frames and self._bytes + gray.nbytes <= self.max_bytes:
+            self._frames[index] = gray
+            self._bytes += gray.nbytes
+
+    def span(self, lo: int, hi: int, shape: tuple[int, ...] | None) -> list[np.ndarray] | None:
+        """Frames ``lo`` .. ``hi`` (inclusive) when every one is kept (at ``shape``, when given), else None."""
+        out = [self._frames.get(i) for i in range(lo, hi + 1)]
+        if any(f is None or (shape is not None and f.shape != tuple(shape)) for f in out):
+            return None
+        return out
 
 
 class Tracker(Protocol):
@@ -234,7 +265,8 @@ def _ahead(frames: Iterator[np.ndarray]) -> ForwardFrames:
 
 
 def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScale | None = None,
-                  source: ForwardFrames | None = None) -> Iterator[tuple[int, np.ndarray]]:
+                  source: ForwardFrames | None = None,
+                  kept: KeptFrames | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame index, gray (H, W) uint8)`` in visiting order, at the working size of ``scale``
     (None: as recorded).  Forward streams from ``source`` when given (the video's frames from
     ``frames.start``: :func:`open_forward`), decoded by a background thread a few frames ahead
@@ -243,7 +275,8 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     shrink as their pace allows (at 1920x1080 it costs about what decoding does: done by one thread
     only, it sets that thread's pace).  The same frames either way; a run that stops early may have
     had a few frames beyond its end shrunk for nothing.  Backward decodes chunks of
-    :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed."""
+    :data:`BACKWARD_CHUNK_FRAMES` frames and yields them reversed, or takes them from ``kept`` when it
+    holds all of a chunk; forward adds every frame it yields to ``kept``."""
     shrink = (lambda g: g) if scale is None else scale.frame
     idx = frames.indices
     if frames.direction > 0:
@@ -256,9 +289,15 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
         try:
             if source.first is None:
                 return
-            yield idx[0], shrink(source.first)
+            gray = shrink(source.first)
+            if kept is not None:
+                kept.keep(idx[0], gray)
+            yield idx[0], gray
             for i, gray in enumerate(islice(source.rest, len(idx) - 1), 1):
-                yield idx[0] + i, gray if gray.shape == work_shape else shrink(gray)
+                gray = gray if gray.shape == work_shape else shrink(gray)
+                if kept is not None:
+                    kept.keep(idx[0] + i, gray)
+                yield idx[0] + i, gray
         finally:
             source.close()  # a run that stops early stops the decoding and lets the capture go now
         return
@@ -266,7 +305,9 @@ def stream_frames(video_path: str | Path, frames: FrameRange, scale: WorkingScal
     lo_end = idx[-1]
     while hi >= lo_end:
         lo = max(hi - BACKWARD_CHUNK_FRAMES + 1, lo_end)
-        chunk = [shrink(g) for g in islice(iter_frames(video_path, start=lo), hi - lo + 1)]
+        chunk = None if kept is None else kept.span(lo, hi, None if scale is None else scale.work_px[::-1])
+        if chunk is None:
+            chunk = [shrink(g) for g in islice(iter_frames(video_path, start=lo), hi - lo + 1)]
         if len(chunk) != hi - lo + 1:
             raise InputError(f"video {video_path} ends before frame {hi}: the file may be truncated; record it again")
         for i in range(len(chunk) - 1, -1, -1):

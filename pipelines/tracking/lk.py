@@ -79,7 +79,8 @@ class LKTracker:
         conf = seeded.astype(np.float64)
         prev = None
         stage = f"tracking {Path(video_path).name}"
-        for done, (index, gray) in enumerate(stream_frames(video_path, frames, scale, source), start=1):
+        frames_in = stream_frames(video_path, frames, scale, source, request.kept_frames)
+        for done, (index, gray) in enumerate(frames_in, start=1):
             if prev is not None:
                 alive = np.flatnonzero(np.isfinite(uv).all(axis=1))
                 new_uv = np.full_like(uv, np.nan)

@@ -166,7 +166,7 @@ class SSDTracker:
         run = start_run(self, scale.to_work(uv0), groups, expect, diameter)
         stage = f"tracking {Path(video_path).name}"
         done = 0
-        for index, gray in stream_frames(video_path, frames, scale, source):
+        for index, gray in stream_frames(video_path, frames, scale, source, request.kept_frames):
             row = index - frames.first_frame
             if done == 0:
                 seed(run, gray)

@@ -155,3 +155,38 @@ def test_labels_come_back_in_full_pixels_with_their_flags_figures():
                                               "check it"]
     back = _labels_converted(full, ["front", "left"], scales, to_full=False)
     assert np.allclose(back.uv_px[0, 0], [10.0, 20.0]) and back.flagged == full.flagged
+
+
+def test_backward_runs_take_the_frames_a_forward_run_kept(hd_video, monkeypatch):
+    # the backfill's backward runs visit the forward run's frames again: kept at the working size, they
+    # are not decoded a second time, and they are the same pixels a decode gives
+    import pipelines.tracking.base as base
+    from pipelines.capture.video import iter_frames
+
+    path, _ = hd_video
+    scale = WorkingScale.for_height((1280, 720), 480)
+    want = [scale.frame(g) for g in iter_frames(path)]
+    n = len(want)
+    kept = base.KeptFrames()
+    forward = [g for _, g in base.stream_frames(path, base.FrameRange(0, n, 1), scale, base.open_forward(path, 0, 1),
+                                                kept)]
+    assert len(forward) == n
+    assert kept.span(0, n - 1, scale.work_px[::-1]) is not None  # every frame kept
+    assert kept.span(0, n - 1, (720, 1280)) is None  # not at another size
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    monkeypatch.setattr(base, "iter_frames", no_decoding)
+    back = list(base.stream_frames(path, base.FrameRange(n - 1, -1, -1), scale, kept=kept))
+    assert [i for i, _ in back] == list(range(n - 1, -1, -1))
+    for i, g in back:
+        np.testing.assert_array_equal(g, want[i])
+    monkeypatch.undo()
+
+    # kept up to its size only: the frames it lacks are decoded, the same pixels either way
+    small = base.KeptFrames(max_bytes=want[0].nbytes * 3)
+    list(base.stream_frames(path, base.FrameRange(0, n, 1), scale, base.open_forward(path, 0, 1), small))
+    assert small.span(0, 2, None) is not None and small.span(0, 3, None) is None
+    for i, g in base.stream_frames(path, base.FrameRange(n - 1, -1, -1), scale, kept=small):
+        np.testing.assert_array_equal(g, want[i])
