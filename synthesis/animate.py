@@ -33,7 +33,7 @@ from synthesis.coarticulation import BLENDS, DEFAULT_BLEND, Segment, Transition,
 from synthesis.doubtful import MAX_UNCERTAINTY_MM, drop_doubtful
 from synthesis.face_measures import key_signals
 from synthesis.limits import MAX_FPS, MAX_FRAMES
-from synthesis.selection import DEFAULT_SELECT, METHODS, select_frames
+from synthesis.selection import DEFAULT_SELECT, METHODS, UnitToSelect, select_frames_each
 from synthesis.timing.base import SyllableTiming
 
 DEFAULT_FPS = 25.0
@@ -163,6 +163,8 @@ def synthesize(
     layout = database.layout
     prepared: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}
     doubtful = 0
+    shown: list[slice] = []  # the frames each unit of to_select fills
+    to_select: list[UnitToSelect] = []
     for syl, unit in units.items():
         xyz_u, dropped = drop_doubtful(unit.xyz_mm, unit.uncertainty_mm, max_uncertainty_mm)
         doubtful += dropped
@@ -184,14 +186,15 @@ def synthesize(
             segments.append(Segment(PAUSE_LABEL, first, stop, PAUSE_CLASS, PAUSE_CLASS))
             continue
         xyz_u, signals = prepared[syl]
-        chosen = select_frames(xyz_u, m, select, importance=unit.importance, key_signals=signals,
-                               source_fps=database.fps)
-        xyz[first:stop] = chosen.xyz_mm
+        shown.append(slice(first, stop))
+        to_select.append(UnitToSelect(xyz_u, m, unit.importance, signals))
         stretched += m > unit.n_frames
         # U1/U2 are properties of the phone spoken, not of the unit standing for it: "ban" (ends U1, keep
         # the shape) may be spoken from the unit "bang" (ends U2) when -n and -ng share a viseme.
         spoken = phone(syl)
         segments.append(Segment(syl, first, stop, spoken.start_class, spoken.end_class))
+    for frames, chosen in zip(shown, select_frames_each(to_select, select, source_fps=database.fps)):
+        xyz[frames] = chosen.xyz_mm
     if doubtful:
         diagnostics.append(f"{doubtful} recorded point(s) with an uncertainty above {max_uncertainty_mm:g} mm were "
                            "treated as unmeasured")

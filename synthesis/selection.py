@@ -36,13 +36,16 @@ M == N is the identity.  NaN in gives NaN out.  Section 7's measures are in
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from db.direction_change import direction_change, direction_change_per_marker
+from db.direction_change import direction_change
 from db.errors import InputError
+from synthesis.face_measures import principal_motion
+from synthesis.robust_selection import ROBUST_NOISE_FLOOR_MM, robust_indices_many
 
 METHODS = ("anchored", "mdc", "robust", "uniform", "duration")
 #: The selection ``workbench synth`` and the GUI use (docs/synthesis.md: closest to the real speaker).
@@ -54,8 +57,6 @@ DEFAULT_SELECT = "anchored"
 ANCHOR_MAX_LAG_S = 0.030
 #: Frame rate of the recorded units when the caller does not say (the paper's and the sample's).
 DEFAULT_SOURCE_FPS = 25.0
-#: robust: marker motion below this (mm per frame step) is tracking noise, not movement.
-ROBUST_NOISE_FLOOR_MM = 0.05
 #: duration: default bound on the played-back timing error, in source (database) frames.
 DEFAULT_MAX_LAG_FRAMES = 1.0
 #: duration: weight of the squared timing error (mm^2 per frame^2); a tie-breaker between equally
@@ -161,82 +162,17 @@ def mdc_indices(importance: np.ndarray, m: int) -> np.ndarray:
     return np.flatnonzero(keep).astype(np.float64)
 
 
-def _marker_grams(xyz: np.ndarray) -> np.ndarray:
-    """(K, N, N) per-marker Gram matrices of the unit's positions centred per marker: every
-    squared step and dot product of the robust score is a sum of three of their entries."""
-    finite = np.isfinite(xyz)
-    count = finite.sum(axis=0)
-    mean = np.where(finite, xyz, 0.0).sum(axis=0) / np.maximum(count, 1)
-    centred = xyz - mean
-    return np.matmul(centred.transpose(1, 0, 2), centred.transpose(1, 2, 0))
-
-
-def _robust_scores(gram: np.ndarray, prev: np.ndarray, t: np.ndarray, nxt: np.ndarray,
-                   floor_mm: float) -> np.ndarray:
-    """Motion-weighted direction change of sets ``t`` (P,) between kept neighbours ``prev`` and
-    ``nxt`` (P,): sum over markers of s^k (eq. 2 per marker) times max(0, min step - floor)."""
-    p = len(t)
-    rows = np.concatenate([t, prev, nxt, t, t, prev])
-    cols = np.concatenate([t, prev, nxt, prev, nxt, nxt])
-    g = gram[:, rows, cols]  # one gather: (K, 6P)
-    tt, aa_, bb_ = g[:, :p], g[:, p:2 * p], g[:, 2 * p:3 * p]
-    ta, tb, ab_ = g[:, 3 * p:4 * p], g[:, 4 * p:5 * p], g[:, 5 * p:]
-    aa = tt + aa_ - 2.0 * ta  # |p_t - p_prev|^2, (K, P)
-    bb = bb_ + tt - 2.0 * tb  # |p_next - p_t|^2
-    ab = tb - tt - ab_ + ta  # (p_t - p_prev) . (p_next - p_t)
-    with np.errstate(invalid="ignore"):
-        theta = np.arctan2(np.sqrt(np.maximum(aa * bb - ab * ab, 0.0)), ab)
-        weight = np.sqrt(np.maximum(np.minimum(aa, bb), 0.0)) - floor_mm
-        term = direction_change_per_marker(theta) * weight
-        return np.sum(np.where(weight > 0, term, 0.0), axis=0)  # NaN and static markers weigh nothing
-
-
-#: robust: units up to this many frames score every (prev, t, next) triple at once; longer ones
-#: rescore the two neighbours after each removal.
-ROBUST_ALL_TRIPLES_MAX_N = 10
-
-
 def robust_indices(xyz_mm: np.ndarray, m: int, noise_floor_mm: float = ROBUST_NOISE_FLOOR_MM) -> np.ndarray:
-    """Greedy removal by motion-weighted direction change, neighbours rescored after each removal.
-    ``xyz_mm`` (N, K, 3) -> (M,) float indices (both ends kept when M >= 2)."""
-    xyz = np.asarray(xyz_mm, dtype=np.float64)
-    n = len(xyz)
-    gram = _marker_grams(xyz)
-    inner = np.arange(1, n - 1)
-    if m == 1 or n <= 2:
-        first = _robust_scores(gram, inner - 1, inner, inner + 1, noise_floor_mm)
-        return np.array([inner[int(np.argmax(first))] if n > 2 else 0], dtype=np.float64)
-    if n <= ROBUST_ALL_TRIPLES_MAX_N:
-        a, t, b, _, _ = _triples(n)
-        table = np.full((n, n, n), np.inf)
-        table[a, t, b] = _robust_scores(gram, a, t, b, noise_floor_mm)
-        table = table.tolist()
-
-        def rescore(prev: list[int], mid: list[int], nxt: list[int]) -> list[float]:
-            return [table[p][i][q] for p, i, q in zip(prev, mid, nxt)]
-    else:
-        def rescore(prev: list[int], mid: list[int], nxt: list[int]) -> list[float]:
-            return _robust_scores(gram, np.array(prev), np.array(mid), np.array(nxt), noise_floor_mm).tolist()
-
-    score = [float("inf")] * n  # the ends are never removed
-    for i, v in zip(inner.tolist(), rescore(list(range(n - 2)), inner.tolist(), list(range(2, n)))):
-        score[i] = v
-    kept = list(range(n))
-    while len(kept) > m:
-        inner_scores = [score[i] for i in kept[1:-1]]
-        pos = 1 + inner_scores.index(min(inner_scores))  # first of equal scores: lowest index
-        del kept[pos]
-        around = [p for p in (pos - 1, pos) if 0 < p < len(kept) - 1]
-        if around:
-            mid = [kept[p] for p in around]
-            for i, v in zip(mid, rescore([kept[p - 1] for p in around], mid, [kept[p + 1] for p in around])):
-                score[i] = v
-    return np.asarray(kept, dtype=np.float64)
+    """Greedy removal by motion-weighted direction change, neighbours rescored after each removal
+    (:mod:`synthesis.robust_selection`).  ``xyz_mm`` (N, K, 3) -> (M,) float indices (both ends kept
+    when M >= 2)."""
+    return robust_indices_many([xyz_mm], [m], noise_floor_mm)[0]
 
 
 @lru_cache(maxsize=64)
 def _triples(n: int) -> tuple[np.ndarray, ...]:
-    """Every (a, t, b) with a < t < b < n, the weight w = (t-a)/(b-a) and the pair's flat index a*n+b."""
+    """Every (a, t, b) with a < t < b < n, the weight w = (t-a)/(b-a) and the pair's flat index a*n+b
+    (:func:`segment_errors`)."""
     a, t, b = (g.ravel() for g in np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij"))
     keep = (a < t) & (t < b)
     a, t, b = a[keep], t[keep], b[keep]
@@ -316,6 +252,17 @@ def duration_indices(
     return np.asarray(path[::-1], dtype=np.float64)
 
 
+@dataclass(frozen=True)
+class UnitToSelect:
+    """One unit of :func:`select_frames_each`: ``xyz_mm`` (N, K, 3), ``m`` output frames, and
+    ``importance`` (N,) and ``key_signals`` (S, N) as :func:`select_frames` takes them."""
+
+    xyz_mm: np.ndarray
+    m: int
+    importance: np.ndarray | None = None
+    key_signals: np.ndarray | None = None
+
+
 def select_frames(
     xyz_mm: np.ndarray,
     m: int,
@@ -348,39 +295,74 @@ def select_frames(
     -------
     SelectedFrames with (M,) indices and (M, K, 3) positions.  M >= N adds interpolated frames.
     """
-    xyz = np.asarray(xyz_mm, dtype=np.float64)
+    return select_frames_each([UnitToSelect(xyz_mm, m, importance, key_signals)], method, source_fps=source_fps,
+                              anchor_lag_s=anchor_lag_s, max_lag_frames=max_lag_frames,
+                              noise_floor_mm=noise_floor_mm)[0]
+
+
+def select_frames_each(
+    units: Sequence[UnitToSelect],
+    method: str = DEFAULT_SELECT,
+    *,
+    source_fps: float = DEFAULT_SOURCE_FPS,
+    anchor_lag_s: float = ANCHOR_MAX_LAG_S,
+    max_lag_frames: float = DEFAULT_MAX_LAG_FRAMES,
+    noise_floor_mm: float = ROBUST_NOISE_FLOOR_MM,
+) -> list[SelectedFrames]:
+    """:func:`select_frames` for each of ``units`` (a sentence's), with the same settings: the same
+    selections as one call per unit, every unit checked before any work.  "robust" removes from all
+    the units together (:func:`synthesis.robust_selection.robust_indices_many`: one batch of array
+    operations per removal step for the sentence instead of one per unit and step)."""
+    units = [_checked(u, method) for u in units]
+    indices: list[np.ndarray | None] = []
+    for u in units:
+        xyz, m, n = u.xyz_mm, u.m, len(u.xyz_mm)
+        if m >= n:
+            indices.append(upsample_indices(n, m) if m > n else np.arange(n, dtype=np.float64))
+        elif m == 0:
+            indices.append(np.zeros(0))
+        elif method == "anchored":
+            indices.append(anchored_indices(n, m, u.key_signals, anchor_lag_s * source_fps))
+        elif method == "uniform":
+            indices.append(uniform_indices(n, m))
+        elif method == "mdc":
+            indices.append(mdc_indices(u.importance, m))
+        elif method == "duration":
+            indices.append(duration_indices(xyz, m, max_lag_frames))
+        else:
+            indices.append(None)  # robust: below, all units together
+    together = [i for i, idx in enumerate(indices) if idx is None]
+    chosen = robust_indices_many([units[i].xyz_mm for i in together], [units[i].m for i in together], noise_floor_mm)
+    for i, idx in zip(together, chosen):
+        indices[i] = idx
+    return [SelectedFrames(indices=idx, xyz_mm=frames_at(u.xyz_mm, idx), method=method)
+            for u, idx in zip(units, indices)]
+
+
+def _checked(unit: UnitToSelect, method: str) -> UnitToSelect:
+    """``unit`` with a float (N, K, 3) array, an int M and what ``method`` needs of it (the
+    importance for "mdc", the key signals (S, N) for "anchored"); InputError for bad input."""
+    xyz = np.asarray(unit.xyz_mm, dtype=np.float64)
     if xyz.ndim != 3 or xyz.shape[2] != 3 or len(xyz) == 0:
         raise InputError(f"a unit must be an (N, K, 3) array with N >= 1 frames, got shape {xyz.shape}: "
                          "rebuild the database unit")
     if method not in METHODS:
         raise InputError(f"unknown frame selection {method!r}: use one of {', '.join(METHODS)}")
-    m = int(m)
+    m = int(unit.m)
     if m < 0:
         raise InputError(f"cannot select {m} frames: the frame count must be 0 or more")
     n = len(xyz)
-    if m >= n:
-        idx = upsample_indices(n, m) if m > n else np.arange(n, dtype=np.float64)
-    elif m == 0:
-        idx = np.zeros(0)
-    elif method == "anchored":
-        if key_signals is None:
-            from synthesis.face_measures import principal_motion
-
-            key_signals = principal_motion(xyz)
-        signals = np.atleast_2d(np.asarray(key_signals, dtype=np.float64))
+    importance, signals = unit.importance, unit.key_signals
+    if method == "anchored" and 0 < m < n:
+        if signals is None:
+            signals = principal_motion(xyz)
+        signals = np.atleast_2d(np.asarray(signals, dtype=np.float64))
         if signals.shape[1] != n:
             raise InputError(f"key signals have {signals.shape[1]} samples but the unit has {n} frames: "
                              "compute them from the same unit")
-        idx = anchored_indices(n, m, signals, anchor_lag_s * source_fps)
-    elif method == "uniform":
-        idx = uniform_indices(n, m)
-    elif method == "mdc":
-        s = direction_change(xyz) if importance is None else np.asarray(importance, dtype=np.float64)
-        if s.shape != (n,):
-            raise InputError(f"importance has shape {s.shape} but the unit has {n} frames: rebuild the database")
-        idx = mdc_indices(s, m)
-    elif method == "robust":
-        idx = robust_indices(xyz, m, noise_floor_mm)
-    else:
-        idx = duration_indices(xyz, m, max_lag_frames)
-    return SelectedFrames(indices=idx, xyz_mm=frames_at(xyz, idx), method=method)
+    if method == "mdc" and 0 < m < n:
+        importance = direction_change(xyz) if importance is None else np.asarray(importance, dtype=np.float64)
+        if importance.shape != (n,):
+            raise InputError(f"importance has shape {importance.shape} but the unit has {n} frames: "
+                             "rebuild the database")
+    return UnitToSelect(xyz, m, importance, signals)

@@ -1,12 +1,22 @@
-"""The straightforward robust and duration selections (array rescoring, array dynamic programme)
-that synthesis.selection's faster loops replace: the tests check both return the same indices."""
+"""The straightforward robust and duration selections (one unit rescored with arrays after each
+removal, an array dynamic programme) that synthesis' faster code replaces: the tests check both
+return the same indices.  The robust reference is the per-unit implementation as it was before the
+units of a sentence were run together, its Gram matrices included."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from db.direction_change import direction_change_per_marker
-from synthesis.selection import _marker_grams, frame_times, segment_errors
+from synthesis.selection import frame_times, segment_errors
+
+
+def grams_reference(xyz: np.ndarray) -> np.ndarray:
+    """(K, N, N) per-marker Gram matrices of ``xyz`` (N, K, 3) centred per marker."""
+    finite = np.isfinite(xyz)
+    mean = np.where(finite, xyz, 0.0).sum(axis=0) / np.maximum(finite.sum(axis=0), 1)
+    centred = xyz - mean
+    return np.matmul(centred.transpose(1, 0, 2), centred.transpose(1, 2, 0))
 
 
 def scores_reference(gram: np.ndarray, prev: np.ndarray, t: np.ndarray, nxt: np.ndarray,
@@ -31,7 +41,7 @@ def robust_reference(xyz_mm: np.ndarray, m: int, noise_floor_mm: float) -> np.nd
     ``xyz_mm`` (N, K, 3) -> (M,) float indices."""
     xyz = np.asarray(xyz_mm, dtype=np.float64)
     n = len(xyz)
-    gram = _marker_grams(xyz)
+    gram = grams_reference(xyz)
     inner = np.arange(1, n - 1)
     score = [float("inf")] * n
     for i, s in zip(inner, scores_reference(gram, inner - 1, inner, inner + 1, noise_floor_mm)):
