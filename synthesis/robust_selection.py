@@ -40,25 +40,25 @@ def marker_grams(xyz_mm: np.ndarray) -> np.ndarray:
 
 
 def stacked_grams(units: Sequence[np.ndarray]) -> np.ndarray:
-    """(K, U*N*N) the Gram matrices (:func:`marker_grams`) of ``units``, U arrays (N, K, 3), unit after
-    unit, each flattened: unit u's entry (x, y) of marker k is [k, u*N*N + x*N + y]."""
+    """(U*N*N, K) the Gram matrices (:func:`marker_grams`) of ``units``, U arrays (N, K, 3), unit after
+    unit, one row per entry: unit u's entry (x, y) of marker k is [u*N*N + x*N + y, k]."""
     u_count = len(units)
     n, k = units[0].shape[:2]
     # The markers of all units side by side: per marker the same Gram matrix as the unit alone.
     grams = marker_grams(np.concatenate(units, axis=1) if u_count > 1 else units[0])
-    return grams.reshape(u_count, k, n * n).transpose(1, 0, 2).reshape(k, u_count * n * n)
+    return grams.reshape(u_count, k, n * n).transpose(0, 2, 1).reshape(u_count * n * n, k)
 
 
 def triple_scores(grams: np.ndarray, n: int, unit: np.ndarray, prev: np.ndarray, t: np.ndarray,
                   nxt: np.ndarray, floor_mm: float) -> np.ndarray:
     """(P,) score of set ``t`` between ``prev`` and ``nxt`` (P,) of unit ``unit`` (P,).
 
-    ``grams`` (K, U*N*N): :func:`stacked_grams` of units of N sets."""
+    ``grams`` (U*N*N, K): :func:`stacked_grams` of units of N sets."""
     base = unit * (n * n)
     row = base + t * n
     p = len(t)
-    g = grams[:, np.concatenate([row + t, base + prev * (n + 1), base + nxt * (n + 1), row + prev,
-                                 row + nxt, base + prev * n + nxt])]  # one gather: (K, 6P), K contiguous
+    g = grams[np.concatenate([row + t, base + prev * (n + 1), base + nxt * (n + 1), row + prev,
+                              row + nxt, base + prev * n + nxt])].T  # one gather of rows: (K, 6P), K contiguous
     tt, aa_, bb_ = g[:, :p], g[:, p:2 * p], g[:, 2 * p:3 * p]
     ta, tb, ab_ = g[:, 3 * p:4 * p], g[:, 4 * p:5 * p], g[:, 5 * p:]
     aa = tt + aa_ - 2.0 * ta  # |p_t - p_prev|^2, (K, P)

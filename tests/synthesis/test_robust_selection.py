@@ -59,7 +59,7 @@ def test_scores_are_the_per_unit_scores_bit_for_bit():
     same_shape = [u for u in _units() if u.shape[:2] == (13, 56)]
     n, k = 13, 56
     grams = stacked_grams(same_shape)
-    np.testing.assert_array_equal(grams.reshape(k, len(same_shape), n, n).transpose(1, 0, 2, 3),
+    np.testing.assert_array_equal(grams.reshape(len(same_shape), n, n, k).transpose(0, 3, 1, 2),
                                   np.stack([grams_reference(u) for u in same_shape]))
     unit, prev, mid, nxt, want = [], [], [], [], []
     with np.errstate(invalid="ignore"):
