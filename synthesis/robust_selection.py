@@ -36,7 +36,8 @@ def marker_grams(xyz_mm: np.ndarray) -> np.ndarray:
     count = finite.sum(axis=0)
     mean = np.where(finite, xyz_mm, 0.0).sum(axis=0) / np.maximum(count, 1)
     centred = xyz_mm - mean
-    return np.matmul(centred.transpose(1, 0, 2), centred.transpose(1, 2, 0))
+    # Contiguous copies: BLAS multiplies them about twice as fast as the strided views, same bits.
+    return np.matmul(np.ascontiguousarray(centred.transpose(1, 0, 2)), np.ascontiguousarray(centred.transpose(1, 2, 0)))
 
 
 def stacked_grams(units: Sequence[np.ndarray]) -> np.ndarray:
@@ -54,11 +55,10 @@ def triple_scores(grams: np.ndarray, n: int, unit: np.ndarray, prev: np.ndarray,
     """(P,) score of set ``t`` between ``prev`` and ``nxt`` (P,) of unit ``unit`` (P,).
 
     ``grams`` (U*N*N, K): :func:`stacked_grams` of units of N sets."""
-    base = unit * (n * n)
-    row = base + t * n
     p = len(t)
-    g = grams[np.concatenate([row + t, base + prev * (n + 1), base + nxt * (n + 1), row + prev,
-                              row + nxt, base + prev * n + nxt])].T  # one gather of rows: (K, 6P), K contiguous
+    x = np.concatenate([t, prev, nxt, t, t, prev])
+    y = np.concatenate([t, prev, nxt, prev, nxt, nxt])
+    g = grams[np.tile(unit * (n * n), 6) + x * n + y].T  # one gather of rows: (K, 6P), K contiguous
     tt, aa_, bb_ = g[:, :p], g[:, p:2 * p], g[:, 2 * p:3 * p]
     ta, tb, ab_ = g[:, 3 * p:4 * p], g[:, 4 * p:5 * p], g[:, 5 * p:]
     aa = tt + aa_ - 2.0 * ta  # |p_t - p_prev|^2, (K, P)
@@ -103,8 +103,9 @@ def _remove_together(units: list[np.ndarray], ms: list[int], floor_mm: float) ->
     m = np.asarray(ms)
     best = 1 + np.argmax(score[:, 1:-1], axis=1)  # for M == 1: first of equal scores
     left = np.where(m >= 2, n - m, 0)  # removals still to make
-    nxt = np.tile(np.arange(1, n + 1), (u_count, 1))
-    prv = np.tile(np.arange(-1, n - 1), (u_count, 1))
+    # The kept sets as a linked list per unit; the ends link to themselves (never rescored).
+    nxt = np.tile(np.minimum(np.arange(1, n + 1), n - 1), (u_count, 1))
+    prv = np.tile(np.maximum(np.arange(-1, n - 1), 0), (u_count, 1))
     removed = np.zeros((u_count, n), dtype=bool)
     while (active := np.flatnonzero(left > 0)).size:
         r = np.argmin(score[active], axis=1)  # first of equal scores: lowest index
@@ -114,14 +115,11 @@ def _remove_together(units: list[np.ndarray], ms: list[int], floor_mm: float) ->
         score[active, r] = np.inf
         removed[active, r] = True
         left[active] -= 1
-        going = left[active] > 0  # the last removal's rescoring would never be read
-        has_p, has_q = going & (p > 0), going & (q < n - 1)
-        t = np.concatenate([p[has_p], q[has_q]])
-        if not t.size:
-            continue
-        who = np.concatenate([active[has_p], active[has_q]])
-        score[who, t] = triple_scores(
-            grams, n, who, np.concatenate([prv[active[has_p], p[has_p]], p[has_q]]), t,
-            np.concatenate([q[has_p], nxt[active[has_q], q[has_q]]]), floor_mm)
+        # p rescored between its previous and q, q between p and its next; an end stays +inf.
+        who, mid = np.concatenate([active, active]), np.concatenate([p, q])
+        new = triple_scores(grams, n, who, np.concatenate([prv[active, p], p]), mid,
+                            np.concatenate([q, nxt[active, q]]), floor_mm)
+        inner = (mid > 0) & (mid < n - 1)
+        score[who[inner], mid[inner]] = new[inner]
     return [np.array([best[i]], dtype=np.float64) if ms[i] == 1
             else np.flatnonzero(~removed[i]).astype(np.float64) for i in range(u_count)]
