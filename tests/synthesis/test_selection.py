@@ -249,8 +249,9 @@ def test_segment_errors_leave_out_nan_markers():
 
 
 def _units_for_equivalence():
-    """Random units, opening units, units with NaN markers and with a static noisy marker, short
-    (all-triples table) and long (rescoring) for robust."""
+    """Random units, opening units, units with NaN markers and with a static noisy marker, of 3 to
+    40 frames (robust's units one at a time; tests/synthesis/test_robust_selection.py runs them
+    together)."""
     rng = np.random.default_rng(23)
     for n in (3, 5, 8, 13, 20, 24, 25, 31, 40):
         yield rng.normal(size=(n, 4, 3)) * 5
