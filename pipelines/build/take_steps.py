@@ -38,7 +38,14 @@ from pipelines.capture.workspace import Workspace, fingerprint
 from pipelines.detection.detect import Detections, detect_markers
 from pipelines.detection.working_scale import WorkingScale, working_cameras
 from pipelines.geometry.cameras import CameraSet
-from pipelines.geometry.triangulation import OUTLIER_PX, PIXEL_SIGMA_PX, point_uncertainty_mm, triangulate
+from pipelines.geometry.facing import (
+    EDGE_ON_SIGMA_PX,
+    MAX_VIEW_ANGLE_DEG,
+    edge_on_views,
+    layout_neighbours,
+    triangulate_facing,
+)
+from pipelines.geometry.triangulation import OUTLIER_PX, PIXEL_SIGMA_PX, point_uncertainty_mm
 from pipelines.labeling import Labels, SpeakerTemplate, label_markers, relabel_markers
 from pipelines.tracking import LKTracker, SSDTracker
 from pipelines.tracking.backfill import track_filled
@@ -289,22 +296,29 @@ def pixel_scale(take: Take, cameras: list[str], work_height_px: int | None) -> f
 
 
 def triangulate_take(job: TakeJob, track_fp: str, progress: Progress = silent) -> str:
-    """Triangulate the edited tracks to world 3D.  The tracks are in the videos' own pixels; with a
-    working height the outlier distance, tuned in working pixels like the tracker, grows with it
-    (:data:`pipelines.geometry.triangulation.OUTLIER_PX` times :func:`pixel_scale`)."""
+    """Triangulate the edited tracks to world 3D, leaving out the views that see a marker edge-on where
+    two others agree (:mod:`pipelines.geometry.facing`; the normals from the layout's neighbours).  The
+    tracks are in the videos' own pixels; with a working height the outlier distance and the pixel
+    errors, tuned in working pixels like the tracker, grow with it (:func:`pixel_scale`)."""
     take, ws, cameras = job.take, job.workspace, job.cameras
-    outlier_px = OUTLIER_PX * pixel_scale(take, list(cameras.names), job.work_height_px)
+    scale = pixel_scale(take, list(cameras.names), job.work_height_px)
+    outlier_px = OUTLIER_PX * scale
     extra = {} if outlier_px == OUTLIER_PX else {"outlier_px": round(outlier_px, 6)}
-    fp = fingerprint([], {"step": "triangulate", "uncertainty": 1, **extra}, [track_fp, edits_fingerprint(ws, take)])
+    fp = fingerprint([], {"step": "triangulate", "uncertainty": 2, "max_view_angle_deg": MAX_VIEW_ANGLE_DEG,
+                          "edge_on_sigma_px": EDGE_ON_SIGMA_PX, **extra},
+                     [track_fp, edits_fingerprint(ws, take)])
     if ws.up_to_date(job.files.points, fp):
         return fp
     tracks = load_tracks(ws, take)
     order = [tracks.cameras.index(c) for c in cameras.names]
-    result = triangulate(tracks.uv_px[order], cameras, outlier_px=outlier_px, progress=progress)
+    neutral = job.layout.neutral_mm[[job.layout.index(name) for name in tracks.marker_names]]
+    neighbours = layout_neighbours(neutral)
+    result = triangulate_facing(tracks.uv_px[order], cameras, neighbours, outlier_px=outlier_px, progress=progress)
     # a point is as trustworthy as the least confident view it was made from
     conf = np.where(result.used, tracks.confidence[order], np.inf).min(axis=0)
     conf = np.where(np.isfinite(result.xyz_mm[..., 0]) & np.isfinite(conf), conf, 0.0)
-    sigma_px = PIXEL_SIGMA_PX * pixel_scale(take, list(cameras.names), job.work_height_px)
+    edge_on = edge_on_views(cameras, result.xyz_mm, result.used, neighbours)
+    sigma_px = np.where(edge_on, EDGE_ON_SIGMA_PX, PIXEL_SIGMA_PX) * scale
     unc = point_uncertainty_mm(cameras, result.xyz_mm, result.used, result.reproj_err_px, sigma_px)
     StoredPoints(result.xyz_mm, result.reproj_err_px, result.used, conf, unc).save(ws, job.files.points, fp)
     return fp

@@ -13,6 +13,10 @@ For every frame and marker, from every camera that saw it (2 or 3 views):
    that still disagree (two views, or no agreeing subset) leave the point
    unmeasured: NaN, never a point that looks measured but is not.
 
+:func:`without_views` solves points again without views known to be poor (a view that sees the
+marker's surface at a grazing angle: :mod:`pipelines.geometry.facing`), where the views left
+still agree.
+
 NaN in ``uv_px`` means "not seen by that camera".
 """
 
@@ -129,6 +133,13 @@ def _solve(cameras, xy, uv, use, P, scale, iterations) -> np.ndarray:
     return _refine(cameras, _dlt(xy, P, use, scale), uv, use, iterations)
 
 
+def _projections(cameras: CameraSet) -> tuple[np.ndarray, float]:
+    """The DLT's projection matrices (C, 3, 4), translations divided by the rig's size (mm), and that size."""
+    centres = np.array([cam.centre_mm for cam in cameras])
+    scale = max(float(np.linalg.norm(centres - centres.mean(0), axis=1).max()), 1.0)
+    return np.stack([np.column_stack([cam.R, cam.t_mm / scale]) for cam in cameras]), scale
+
+
 def _view_errors(cameras: CameraSet, xyz: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Reprojection error (C, N) px of every observation against ``xyz`` (NaN if unseen/no point)."""
     return np.stack([np.linalg.norm(cam.project(xyz) - uv[c], axis=1) for c, cam in enumerate(cameras)])
@@ -153,9 +164,7 @@ def triangulate(uv_px: np.ndarray, cameras: CameraSet, outlier_px: float = OUTLI
     seen = np.all(np.isfinite(flat), axis=2)
     xy = np.stack([cam.undistort_points(flat[c]) for c, cam in enumerate(cameras)])
     seen &= np.all(np.isfinite(xy), axis=2)
-    centres = np.array([cam.centre_mm for cam in cameras])
-    scale = max(float(np.linalg.norm(centres - centres.mean(0), axis=1).max()), 1.0)
-    P = np.stack([np.column_stack([cam.R, cam.t_mm / scale]) for cam in cameras])
+    P, scale = _projections(cameras)
 
     used = seen.copy()
     xyz = _solve(cameras, xy, flat, used, P, scale, iterations)
@@ -213,24 +222,60 @@ def triangulate(uv_px: np.ndarray, cameras: CameraSet, outlier_px: float = OUTLI
     )
 
 
+def without_views(result: Triangulation, uv_px: np.ndarray, cameras: CameraSet, leave_out: np.ndarray,
+                  outlier_px: float = OUTLIER_PX, iterations: int = REFINE_ITERATIONS) -> Triangulation:
+    """``result`` (of :func:`triangulate` on the same ``uv_px (C, F, K, 2)``) with the views
+    ``leave_out (C, F, K)`` left out of its points: a point is solved again from its other used views
+    where at least two remain and all of them agree within ``outlier_px``; every other point is kept
+    as it was (a view is never left out at the cost of a point).  ``per_view_err_px`` still reports
+    the left-out view's error against the new point."""
+    uv = np.asarray(uv_px, dtype=np.float64)
+    C, F, K, _ = uv.shape
+    flat = uv.reshape(C, F * K, 2)
+    used = result.used.reshape(C, F * K)
+    cand = used & ~np.asarray(leave_out, bool).reshape(C, F * K)
+    idx = np.flatnonzero((cand != used).any(axis=0) & (cand.sum(axis=0) >= 2))
+    xyz = result.xyz_mm.reshape(F * K, 3).copy()
+    rms = result.reproj_err_px.reshape(F * K).copy()
+    all_err = result.per_view_err_px.reshape(C, F * K).copy()
+    used = used.copy()
+    if len(idx):
+        sub = flat[:, idx]
+        xy = np.stack([cam.undistort_points(sub[c]) for c, cam in enumerate(cameras)])
+        P, scale = _projections(cameras)
+        use = cand[:, idx]
+        p = _solve(cameras, xy, sub, use, P, scale, iterations)
+        e = _view_errors(cameras, p, sub)
+        agree = np.all(~use | (e <= outlier_px), axis=0) & np.all(np.isfinite(p), axis=1)
+        win = idx[agree]
+        xyz[win], used[:, win] = p[agree], use[:, agree]
+        seen = np.all(np.isfinite(sub[:, agree]), axis=2)
+        all_err[:, win] = np.where(seen, e[:, agree], np.nan)
+        rms[win] = np.sqrt((np.where(use[:, agree], e[:, agree], 0.0) ** 2).sum(0) / use[:, agree].sum(0))
+    return Triangulation(xyz.reshape(F, K, 3), rms.reshape(F, K), all_err.reshape(C, F, K), used.reshape(C, F, K))
+
+
 def point_uncertainty_mm(cameras: CameraSet, xyz_mm: np.ndarray, used: np.ndarray, reproj_err_px: np.ndarray,
-                         sigma_px: float = PIXEL_SIGMA_PX) -> np.ndarray:
+                         sigma_px: float | np.ndarray = PIXEL_SIGMA_PX) -> np.ndarray:
     """(F, K) one-sigma 3D uncertainty (mm) of triangulated points ``xyz_mm (F, K, 3)`` made from
-    the views ``used (C, F, K)``: the pixel error (the larger of ``sigma_px`` and the point's own
-    RMS residual ``reproj_err_px (F, K)``) carried through the views' projection Jacobians,
-    ``sigma sqrt(trace((J^T J)^-1))``.  Two views meeting at a narrow angle, or a marker whose
-    views disagree, get a larger figure; NaN where there is no point."""
+    the views ``used (C, F, K)``: each view's pixel error (the larger of its ``sigma_px``, one figure
+    or one per view ``(C, F, K)``, and the point's own RMS residual ``reproj_err_px (F, K)``) carried
+    through the views' projection Jacobians, ``sqrt(trace((J^T W J)^-1))`` with ``W`` the views'
+    ``1 / sigma^2``.  Two views meeting at a narrow angle, a marker whose views disagree, or a view
+    trusted less (a larger ``sigma_px``) give a larger figure; NaN where there is no point."""
     xyz = np.asarray(xyz_mm, float)
     F, K = xyz.shape[:2]
-    flat, use = xyz.reshape(-1, 3), np.asarray(used, bool).reshape(len(cameras), -1)
+    C = len(cameras)
+    flat, use = xyz.reshape(-1, 3), np.asarray(used, bool).reshape(C, -1)
     ok = np.isfinite(flat).all(axis=1) & (use.sum(axis=0) >= 2)
     out = np.full(F * K, np.nan)
     if not ok.any():
         return out.reshape(F, K)
-    _, J, _ = _residuals(cameras, flat[ok], np.zeros((len(cameras), int(ok.sum()), 2)), use[:, ok])
-    jtj = np.einsum("cnai,cnaj->nij", J, J)
+    _, J, _ = _residuals(cameras, flat[ok], np.zeros((C, int(ok.sum()), 2)), use[:, ok])
+    view_sigma = np.broadcast_to(np.asarray(sigma_px, float), (C, F, K)).reshape(C, -1)[:, ok]
+    sigma = np.maximum(view_sigma, np.nan_to_num(np.asarray(reproj_err_px, float).ravel()[ok])[None])
+    jtj = np.einsum("cn,cnai,cnaj->nij", 1.0 / sigma ** 2, J, J)  # unused views: J = 0
     with np.errstate(invalid="ignore"):
         trace = np.trace(np.linalg.pinv(jtj), axis1=1, axis2=2)
-    sigma = np.maximum(sigma_px, np.nan_to_num(np.asarray(reproj_err_px, float).ravel()[ok]))
-    out[ok] = sigma * np.sqrt(np.maximum(trace, 0.0))
+    out[ok] = np.sqrt(np.maximum(trace, 0.0))
     return out.reshape(F, K)
