@@ -37,16 +37,17 @@ NORMAL_NEIGHBOURS = 8
 MIN_PLANE_POINTS = 4
 #: A view farther than this from a marker's normal sees the disc at less than half its width
 #: (cos 60 deg) and is left out where two other views agree.  The normal from the neighbours is a
-#: plane's, some 10 deg off the disc's own on the curved lips, so the limit sits below the angle at
-#: which a disc stops being seen at all (~70 deg): on the held-out speakers 60 deg finds nine in ten of
-#: the views that cannot see their marker and leaves out 3 % of those that can (docs/geometry.md).
+#: plane's, not the disc's own (degrees off on the curved lips), so the limit sits below the angle at
+#: which the synthetic cameras stop seeing a disc (70 deg): on the held-out speakers 90-95 % of the views that
+#: cannot see their marker lie beyond 60 deg, and 3-5 % of those that can (docs/geometry.md).
 MAX_VIEW_ANGLE_DEG = 60.0
 #: The one-sigma error (px, at the tracker's working size) of a view kept though it sees its marker
 #: edge-on (the point has no other two views that agree): ten times a facing view's
-#: (:data:`pipelines.geometry.triangulation.PIXEL_SIGMA_PX`).  Such views are 0.4 px off at the median
-#: and 2-3 px at p95 on the held-out speakers, and the two-view points made with one are 0.8-4.6 mm off
-#: at the median; with 1.5 px their uncertainty covers them and most exceed synthesis's bound for a
-#: doubtful point (docs/geometry.md).
+#: (:data:`pipelines.geometry.triangulation.PIXEL_SIGMA_PX`).  Views that cannot see their marker are
+#: 0.35-0.44 px off at the median and 2.1-3.2 px at p95 on the held-out speakers, and the two-view
+#: points made with an edge-on one 0.8-4.6 mm at the median; with 1.5 px 67-100 % of those are within
+#: twice their uncertainty (15-34 % with 0.15 px) and most exceed synthesis's bound for a doubtful
+#: point (docs/geometry.md).
 EDGE_ON_SIGMA_PX = 1.5
 
 

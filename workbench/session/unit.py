@@ -26,7 +26,8 @@ from pipelines.capture.journal import JournalProblem
 from pipelines.capture.video import probe_video
 from pipelines.capture.workspace import Workspace
 from pipelines.geometry.cameras import CameraSet
-from pipelines.geometry.triangulation import OUTLIER_PX, triangulate
+from pipelines.geometry.facing import layout_neighbours, triangulate_facing
+from pipelines.geometry.triangulation import OUTLIER_PX
 from pipelines.labeling.flags import LabelFlag
 from workbench.session.history import EditHistory
 
@@ -234,12 +235,14 @@ class UnitSession(EditHistory):
         return self.cameras is not None and self.has_tracks
 
     def _retriangulate(self, frames: np.ndarray) -> None:
-        """Re-triangulate ``frames`` (n,) from the current 2D tracks (pipelines.geometry.triangulation)."""
+        """Re-triangulate ``frames`` (n,) from the current 2D tracks as the build does
+        (:func:`pipelines.geometry.facing.triangulate_facing`)."""
         if not len(frames):  # an edit of the journal that no longer fits touches nothing
             return
-        # the build's outlier distance (its working height)
-        result = triangulate(self.tracks.uv_px[:, frames], self._ordered_cameras(),
-                             outlier_px=OUTLIER_PX * self.pixel_scale)
+        # as the build does: its outlier distance (its working height), edge-on views left out
+        result = triangulate_facing(self.tracks.uv_px[:, frames], self._ordered_cameras(),
+                                    layout_neighbours(self.capture.layout.neutral_mm),
+                                    outlier_px=OUTLIER_PX * self.pixel_scale)
         self.xyz_mm[frames] = result.xyz_mm
         self.reproj_err_px[frames] = result.reproj_err_px
         self.used[:, frames] = result.used
