@@ -2,5 +2,6 @@
 
 - :mod:`.cameras`: the one camera model (projection, rays, JSON);
 - :mod:`.triangulation`: markers from 2 or 3 views, outlier views dropped;
+- :mod:`.facing`: marker normals from the layout's neighbours, views that see a marker edge-on left out;
 - :mod:`.normalization`: head motion removed, the canonical head frame.
 """
