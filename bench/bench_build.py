@@ -12,6 +12,8 @@ For each capture (default: the committed sample_videos/; pass captures made with
   exactly two views and from three; and after one rigid alignment of the whole capture to the truth
   (the error of the shape, without the gauge error of the front camera's own frame);
 - markers left NaN: share of marker-frames that at least two cameras see;
+- points made with a view that, by the truth, does not see the marker (hidden by the lip, or turned
+  away: what the build's edge-on test, docs/geometry.md, tries to leave out), and their 95th percentile;
 - identity swaps: measured points nearer another marker's true position than their own, split into
   the silent ones and those of a marker the build flagged "confirm" in that take (the operator is
   asked to look), with the markers that swapped;
@@ -75,10 +77,10 @@ def _swaps(raw: np.ndarray, truth: np.ndarray, ok: np.ndarray) -> np.ndarray:
 
 
 def _take_work(ws: Workspace, kind: str, name: str) -> tuple[np.ndarray | None, set[str]]:
-    """The views each point of a take was made from (F, K) count (None without points.npz) and the
+    """The views each point of a take was made from (C, F, K) (None without points.npz) and the
     markers its labels ask the operator to confirm."""
     files = TakeFiles(ws.take_dir(kind[:-1], name))
-    views = StoredPoints.load(ws, files.points).used.sum(axis=0) if files.points.exists() else None
+    views = StoredPoints.load(ws, files.points).used if files.points.exists() else None
     confirm = set()
     if files.labels().exists():
         confirm = {f.marker for f in StoredLabels.load(ws, files.labels()).labels.flagged if f.outcome == "confirm"}
@@ -101,7 +103,7 @@ def measure(capture: Path, jobs: int, tracker: str, work_height: int | None = No
                       for kind, takes in (("units", db.units), ("sentences", db.sentences)) for name in takes}
     errs, by_views, nan_visible, visible2, measured, rigid_dev = [], {2: [], 3: []}, 0, 0, 0, []
     swaps, flagged_swaps, swapped = 0, 0, Counter()
-    unc, within = [], []
+    unc, within, blind = [], [], []
     pairs, head_pairs = [], []  # (measured, true) points: gauge-free figures
     rigid = np.asarray(db.layout_rigid, bool)
     names = list(db.layout_names)
@@ -109,14 +111,18 @@ def measure(capture: Path, jobs: int, tracker: str, work_height: int | None = No
         for kind, takes in (("units", db.units), ("sentences", db.sentences)):
             for name, rec in takes.items():
                 truth = f[f"{kind}/{name}/xyz_world_mm"][()]
-                vis2 = f[f"{kind}/{name}/visible"][()].sum(axis=0) >= 2
+                visible = f[f"{kind}/{name}/visible"][()]
+                vis2 = visible.sum(axis=0) >= 2
                 ok = np.isfinite(rec.raw_xyz_mm[..., 0])
                 e = np.linalg.norm(rec.raw_xyz_mm - truth, axis=-1)
                 errs.append(e[ok])
-                views, confirm = work_files[(kind, name)]
-                if views is not None:
+                used, confirm = work_files[(kind, name)]
+                if used is not None:
+                    views = used.sum(axis=0)
                     for v in by_views:
                         by_views[v].append(e[ok & (views == v)])
+                    if used.shape == visible.shape:
+                        blind.append((e[ok], (used & ~visible).any(axis=0)[ok]))
                 u = rec.uncertainty_mm
                 has_u = ok & np.isfinite(u)
                 unc.append(u[has_u])
@@ -157,6 +163,8 @@ def measure(capture: Path, jobs: int, tracker: str, work_height: int | None = No
     dev = np.concatenate(rigid_dev)
     dev = dev[np.isfinite(dev)]
     within_all = np.concatenate(within) if within else np.zeros(0, bool)
+    blind_e = np.concatenate([b[0] for b in blind]) if blind else np.zeros(0)
+    blind_m = np.concatenate([b[1] for b in blind]) if blind else np.zeros(0, bool)
     return {
         "median_mm": float(np.median(err)), "p95_mm": float(np.percentile(err, 95)),
         "two_view_median_mm": pct(by_views[2], 50), "two_view_p95_mm": pct(by_views[2], 95),
@@ -167,6 +175,8 @@ def measure(capture: Path, jobs: int, tracker: str, work_height: int | None = No
         "nan_of_visible": nan_visible / max(visible2, 1), "swaps": swaps, "flagged_swaps": flagged_swaps,
         "swapped": swapped, "measured": measured,
         "uncertainty_median_mm": pct(unc, 50),
+        "blind_share": float(blind_m.mean()) if blind_m.size else float("nan"),
+        "blind_p95_mm": float(np.percentile(blind_e[blind_m], 95)) if blind_m.any() else float("nan"),
         "within_2u": float(within_all.mean()) if within_all.size else float("nan"),
         "confirm": sum(1 for t in report.takes for fl in t.flagged if fl.outcome == "confirm"),
         "rigid_rms_mm": float(np.sqrt(np.mean(dev ** 2))), "cameras": cams, "build_s": build_s,
@@ -189,6 +199,8 @@ def _print(capture: Path, m: dict, args) -> None:
     if m["swapped"]:
         print("  silent swaps (unit:marker frames): " + ", ".join(f"{k} {v}" for k, v in m["swapped"].most_common(8)))
     print(f"  uncertainty: median {m['uncertainty_median_mm']:.3f} mm; errors within 2x it: {m['within_2u']:.1%}")
+    print(f"  points made with a view that does not see the marker (truth): {m['blind_share']:.1%}, "
+          f"their p95 {m['blind_p95_mm']:.3f} mm")
     print(f"  rigid markers after normalization: RMS deviation {m['rigid_rms_mm']:.3f} mm")
     for name, (centre, rot) in m["cameras"].items():
         print(f"  camera {name}: centre error {centre:.3f} mm, rotation error {rot:.3f} deg")
