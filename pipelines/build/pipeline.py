@@ -211,8 +211,11 @@ def build_template(ws: Workspace, units: list[Take], layout: Layout, draft: bool
         return ""
     template, measured = speaker_template(firsts, layout)
     # how often pass 1 doubted each name: the template carries those names (both templates, the
-    # draft's pass 2 having agreed with them), so pass 2 cannot settle them
+    # draft's pass 2 having agreed with them), so pass 2 cannot settle them; a name the template left
+    # unmeasured though it was measured (it came out on another marker's disc) is doubted in every unit
     doubt = np.round(name_doubt_share([load_labels(ws, t, stage="labels_pass1").labels for t in units], layout), 3)
+    seen = np.isfinite(np.stack(firsts)).all(axis=-1).any(axis=0)
+    doubt[seen & ~measured] = 1.0
     fp = fingerprint([], {"step": "template", "mm": np.round(template, 3).tolist(), "measured": measured.tolist(),
                           "doubt_share": doubt.tolist()})
     if not ws.up_to_date(path, fp):

@@ -54,6 +54,7 @@ from pipelines.labeling.naming import (
 )
 from pipelines.labeling.register import HEAD_CENTRE_MM, VISIBLE_COS
 from pipelines.labeling.views import hungarian
+from pipelines.tracking.guides import LOWER_LIP, UPPER_LIP, lip_guide_groups
 
 #: Confidence falls as ``1 - OFFSET_WEIGHT (d / gate)^2`` with a detection's distance d to the prediction.
 OFFSET_WEIGHT = 0.5
@@ -86,6 +87,18 @@ RELABEL_ROUNDS = 2
 TEMPLATE_DOUBT_SHARE = 0.5
 #: The pass-1 reasons that doubt the name itself (not a view or a measurement missing).
 NAME_DOUBT_REASONS = ("off_layout", "ambiguous", "swap_margin")
+#: Two names whose template positions are closer than this (mm) sit on one disc (a marker is 2-3 mm
+#: across; no layout puts two so close).  On held-out capture
+#: h908 pass 1 named lip_inner_upper_l1 on lip_inner_lower_l1's disc (3.6 mm below it on the closed
+#: lips, where the upper disc merges with the lip line) in most units: the template had the two
+#: names 0.2 mm apart, and pass 2 named the upper marker on the lower disc in every unit, unflagged.
+COINCIDENT_MM = 1.0
+#: An upper- and a lower-lip name on one disc: the disc is in the lip whose edge (the upper lip's
+#: lowest, the lower lip's highest other marker within COINCIDENT_X_MM sideways) is nearer in height
+#: by more than COINCIDENT_SIDE_MM.  The operator's layout.toml of h908 had put the two names 1.1 mm
+#: apart, so their layout positions could not decide.
+COINCIDENT_X_MM = 10.0
+COINCIDENT_SIDE_MM = 1.0
 #: Filling a never-measured marker: Gaussian-weighted (sigma, mm) mean offset of its measured
 #: neighbours between the speaker's face and the layout.
 FILL_SIGMA_MM = 6.0
@@ -102,7 +115,9 @@ def speaker_template(first_frames_mm: list[np.ndarray], layout: Layout) -> tuple
     """The speaker's neutral face from first frames already in the canonical head frame (each (K, 3),
     NaN = not measured): per-marker median.  Returns ``template_mm (K, 3)`` and ``measured (K,)``;
     a marker measured in no frame is the layout's position moved by its measured neighbours' mean
-    offset from the layout (a smooth correction, not a measurement: ``measured`` is False)."""
+    offset from the layout (a smooth correction, not a measurement: ``measured`` is False).  So is a
+    name that came out on another marker's disc (:func:`coincident_names`): the median of a name pass 1
+    put on the wrong disc in most units is that disc."""
     k = len(layout)
     stack = np.stack(first_frames_mm) if first_frames_mm else np.full((1, k, 3), np.nan)
     counts = np.isfinite(stack).all(axis=-1).sum(axis=0)
@@ -111,6 +126,7 @@ def speaker_template(first_frames_mm: list[np.ndarray], layout: Layout) -> tuple
         rows = stack[:, m][np.isfinite(stack[:, m]).all(axis=1)]
         template[m] = np.median(rows, axis=0)
     measured = counts > 0
+    measured &= ~coincident_names(template, measured, layout)
     layout_mm = layout.neutral_mm
     if measured.any() and not measured.all():
         d2 = ((layout_mm[~measured, None] - layout_mm[None, measured]) ** 2).sum(-1)
@@ -120,6 +136,49 @@ def speaker_template(first_frames_mm: list[np.ndarray], layout: Layout) -> tuple
     elif not measured.any():
         template = layout_mm.copy()
     return template, measured
+
+
+def coincident_names(template_mm: np.ndarray, measured: np.ndarray, layout: Layout) -> np.ndarray:
+    """(K,) True for one name of every pair of measured markers closer than :data:`COINCIDENT_MM` in
+    the template: two names on one disc cannot both be right, and the speaker's template is what pass
+    2 names every unit from.  The disc keeps the name of the lip it sits in: an upper- and a lower-lip
+    name (:func:`pipelines.tracking.guides.lip_guide_groups`) go by which lip's other measured
+    markers are nearer (by more than :data:`COINCIDENT_SIDE_MM`; the layout's positions may be as
+    wrong as the name); otherwise the name farther from its own layout position is the wrong one."""
+    k = len(layout)
+    wrong = np.zeros(k, bool)
+    idx = np.flatnonzero(measured & np.isfinite(template_mm).all(axis=1))
+    if len(idx) < 2:
+        return wrong
+    off = np.linalg.norm(template_mm - layout.neutral_mm, axis=1)
+    lip = lip_guide_groups(layout.names)
+    for a, b in cKDTree(template_mm[idx]).query_pairs(COINCIDENT_MM):
+        a, b = idx[a], idx[b]
+        by_lip = _outside_its_lip(template_mm, idx, lip, a, b)
+        wrong[by_lip if by_lip is not None else (a if off[a] > off[b] else b)] = True
+    return wrong
+
+
+def _outside_its_lip(template_mm: np.ndarray, idx: np.ndarray, lip: np.ndarray, a: int, b: int) -> int | None:
+    """Of an upper- and a lower-lip name on one disc, the one whose lip the disc is not in: across the
+    lip line, the disc's height (y, canonical head frame) against the upper lip's lowest and the
+    lower lip's highest other measured marker (``idx``) within COINCIDENT_X_MM of it sideways; the
+    nearer of the two edges by more than COINCIDENT_SIDE_MM decides.  None when not such a pair or
+    too close to call."""
+    if {lip[a], lip[b]} != {UPPER_LIP, LOWER_LIP}:
+        return None
+    disc = 0.5 * (template_mm[a] + template_mm[b])
+    others = idx[(idx != a) & (idx != b)]
+    others = others[np.abs(template_mm[others, 0] - disc[0]) < COINCIDENT_X_MM]
+    upper_y = template_mm[others[lip[others] == UPPER_LIP], 1]
+    lower_y = template_mm[others[lip[others] == LOWER_LIP], 1]
+    if not len(upper_y) or not len(lower_y):
+        return None
+    to_upper, to_lower = abs(disc[1] - upper_y.min()), abs(disc[1] - lower_y.max())
+    if abs(to_upper - to_lower) <= COINCIDENT_SIDE_MM:
+        return None
+    in_upper = to_upper < to_lower
+    return (b if lip[a] == UPPER_LIP else a) if in_upper else (a if lip[a] == UPPER_LIP else b)
 
 
 def name_doubt_share(first_labels: list[Labels], layout: Layout) -> np.ndarray:

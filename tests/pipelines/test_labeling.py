@@ -207,6 +207,30 @@ def test_speaker_template_is_the_median_and_fills_an_unmeasured_marker_from_its_
             < np.linalg.norm(LAYOUT.neutral_mm[philtrum] - face[philtrum]))
 
 
+def test_a_name_measured_on_another_markers_disc_is_not_the_template():
+    # held-out h908: pass 1 put lip_inner_upper_l1 on lip_inner_lower_l1's disc (3.6 mm below, the
+    # closed lips hiding the upper disc) in most units; the template's median had the two names on one
+    # disc, and pass 2 then named every unit that way, unflagged
+    face = speaker_face(7)
+    upper, lower = LAYOUT.names.index("lip_inner_upper_l1"), LAYOUT.names.index("lip_inner_lower_l1")
+    frames = [face + np.random.default_rng(i).normal(0, 0.05, face.shape) for i in range(5)]
+    for f in frames[:3]:
+        f[upper] = f[lower]
+    template, measured = speaker_template(frames, LAYOUT)
+    assert not measured[upper] and measured[lower]  # the disc stays with the name it fits
+    assert np.linalg.norm(template[lower] - face[lower]) < 0.2
+    # the upper name is filled from the layout and its neighbours, not left on the lower disc
+    assert np.linalg.norm(template[upper] - face[upper]) < np.linalg.norm(template[upper] - face[lower])
+    # right names are never taken for coincident ones
+    assert measured.sum() == len(LAYOUT) - 1
+    assert speaker_template([face.copy() for _ in range(3)], LAYOUT)[1].all()
+    # the operator's layout.toml put the upper marker 1.1 mm above the lower one (h908): its position
+    # cannot decide, the lip the disc sits in does
+    moved = _layout_with({"lip_inner_upper_l1": LAYOUT.neutral_mm[lower] + [0.2, 1.05, 0.1]})
+    _, measured = speaker_template(frames, moved)
+    assert not measured[upper] and measured[lower]
+
+
 def test_second_chance_ignores_a_neighbours_taken_blob_but_not_a_free_one():
     from pipelines.labeling.template import _assign_view
 
