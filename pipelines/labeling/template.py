@@ -93,12 +93,11 @@ NAME_DOUBT_REASONS = ("off_layout", "ambiguous", "swap_margin")
 #: lips, where the upper disc merges with the lip line) in most units: the template had the two
 #: names 0.2 mm apart, and pass 2 named the upper marker on the lower disc in every unit, unflagged.
 COINCIDENT_MM = 1.0
-#: An upper- and a lower-lip name on one disc: the disc is in the lip whose edge (the upper lip's
-#: lowest, the lower lip's highest other marker within COINCIDENT_X_MM sideways) is nearer in height
-#: by more than COINCIDENT_SIDE_MM.  The operator's layout.toml of h908 had put the two names 1.1 mm
-#: apart, so their layout positions could not decide.
-COINCIDENT_X_MM = 10.0
-COINCIDENT_SIDE_MM = 1.0
+#: An upper- and a lower-lip name of one ring on one disc: the disc is in the lip on whose side of the
+#: ring's lip line it lies by more than COINCIDENT_SIDE_MM (mm; an inner-lip disc on the closed lips
+#: is 1.5-2 mm from it).  The operator's layout.toml of h908 had put the two names
+#: 1.1 mm apart, so their layout positions could not decide.
+COINCIDENT_SIDE_MM = 0.3
 #: Filling a never-measured marker: Gaussian-weighted (sigma, mm) mean offset of its measured
 #: neighbours between the speaker's face and the layout.
 FILL_SIGMA_MM = 6.0
@@ -142,9 +141,9 @@ def coincident_names(template_mm: np.ndarray, measured: np.ndarray, layout: Layo
     """(K,) True for one name of every pair of measured markers closer than :data:`COINCIDENT_MM` in
     the template: two names on one disc cannot both be right, and the speaker's template is what pass
     2 names every unit from.  The disc keeps the name of the lip it sits in: an upper- and a lower-lip
-    name (:func:`pipelines.tracking.guides.lip_guide_groups`) go by which lip's other measured
-    markers are nearer (by more than :data:`COINCIDENT_SIDE_MM`; the layout's positions may be as
-    wrong as the name); otherwise the name farther from its own layout position is the wrong one."""
+    name of one ring (:func:`pipelines.tracking.guides.lip_guide_groups`, the layout's group) go by
+    the side of the ring's lip line the disc is on (the layout's positions may be as wrong as the
+    name); otherwise the name farther from its own layout position is the wrong one."""
     k = len(layout)
     wrong = np.zeros(k, bool)
     idx = np.flatnonzero(measured & np.isfinite(template_mm).all(axis=1))
@@ -154,31 +153,35 @@ def coincident_names(template_mm: np.ndarray, measured: np.ndarray, layout: Layo
     lip = lip_guide_groups(layout.names)
     for a, b in cKDTree(template_mm[idx]).query_pairs(COINCIDENT_MM):
         a, b = idx[a], idx[b]
-        by_lip = _outside_its_lip(template_mm, idx, lip, a, b)
+        by_lip = _outside_its_lip(template_mm, idx, layout, lip, a, b)
         wrong[by_lip if by_lip is not None else (a if off[a] > off[b] else b)] = True
     return wrong
 
 
-def _outside_its_lip(template_mm: np.ndarray, idx: np.ndarray, lip: np.ndarray, a: int, b: int) -> int | None:
-    """Of an upper- and a lower-lip name on one disc, the one whose lip the disc is not in: across the
-    lip line, the disc's height (y, canonical head frame) against the upper lip's lowest and the
-    lower lip's highest other measured marker (``idx``) within COINCIDENT_X_MM of it sideways; the
-    nearer of the two edges by more than COINCIDENT_SIDE_MM decides.  None when not such a pair or
-    too close to call."""
-    if {lip[a], lip[b]} != {UPPER_LIP, LOWER_LIP}:
+def _outside_its_lip(template_mm: np.ndarray, idx: np.ndarray, layout: Layout, lip: np.ndarray,
+                     a: int, b: int) -> int | None:
+    """Of an upper- and a lower-lip name of one ring (layout group) on one disc, the one whose lip the
+    disc is not in: the disc above or below the ring's lip line, midway between the edges the ring's
+    other measured (``idx``) upper and lower markers draw (linear in x between them, its corners on
+    both), by more than COINCIDENT_SIDE_MM.  None when not such a pair or too near the line to call."""
+    groups = np.array([mk.group for mk in layout.markers])
+    if {lip[a], lip[b]} != {UPPER_LIP, LOWER_LIP} or groups[a] != groups[b]:
         return None
+    ring = idx[(groups[idx] == groups[a]) & (idx != a) & (idx != b)]
+    corners = ring[(lip[ring] != UPPER_LIP) & (lip[ring] != LOWER_LIP)]
     disc = 0.5 * (template_mm[a] + template_mm[b])
-    others = idx[(idx != a) & (idx != b)]
-    others = others[np.abs(template_mm[others, 0] - disc[0]) < COINCIDENT_X_MM]
-    upper_y = template_mm[others[lip[others] == UPPER_LIP], 1]
-    lower_y = template_mm[others[lip[others] == LOWER_LIP], 1]
-    if not len(upper_y) or not len(lower_y):
+    edges = []
+    for side in (UPPER_LIP, LOWER_LIP):
+        pts = template_mm[np.concatenate([ring[lip[ring] == side], corners])]
+        if len(pts) < 2:
+            return None
+        order = np.argsort(pts[:, 0], kind="stable")
+        edges.append(np.interp(disc[0], pts[order, 0], pts[order, 1]))
+    above = disc[1] - 0.5 * (edges[0] + edges[1])
+    if abs(above) <= COINCIDENT_SIDE_MM:
         return None
-    to_upper, to_lower = abs(disc[1] - upper_y.min()), abs(disc[1] - lower_y.max())
-    if abs(to_upper - to_lower) <= COINCIDENT_SIDE_MM:
-        return None
-    in_upper = to_upper < to_lower
-    return (b if lip[a] == UPPER_LIP else a) if in_upper else (a if lip[a] == UPPER_LIP else b)
+    in_lip = UPPER_LIP if above > 0 else LOWER_LIP
+    return b if lip[a] == in_lip else a
 
 
 def name_doubt_share(first_labels: list[Labels], layout: Layout) -> np.ndarray:
