@@ -21,15 +21,17 @@
    ``REJECT_CONFIDENCE`` it is also left NaN; a marker not found is NaN and flagged.  Nothing is
    silently assumed.
 5. **Pass 2** (:mod:`.template`, run by the build once every unit is labelled): the same frame named
-   again from the speaker's measured neutral template (:func:`speaker_template`, ~0.1 mm instead of the
-   layout's few mm), posed on the pass-1 labels; :func:`relabel_markers`.  A name pass 1 doubted in
+   again from the speaker's measured neutral template (:func:`speaker_template` of
+   :mod:`.speaker_face`, ~0.1 mm instead of the layout's few mm; two names on one disc never both
+   kept), posed on the pass-1 labels; :func:`relabel_markers`.  A name pass 1 doubted in
    most units (:func:`name_doubt_share`) is carried by the template too, so pass 2 flags it "confirm"
    even when it agrees.
 """
 
 from pipelines.labeling.naming import FLAG_CONFIDENCE, REJECT_CONFIDENCE, Labels, label_markers
 from pipelines.labeling.register import HEAD_FACING_FRONT
-from pipelines.labeling.template import SpeakerTemplate, name_doubt_share, relabel_markers, speaker_template
+from pipelines.labeling.speaker_face import name_doubt_share, speaker_template
+from pipelines.labeling.template import SpeakerTemplate, relabel_markers
 from pipelines.labeling.views import triangulate_rays
 
 __all__ = ["FLAG_CONFIDENCE", "HEAD_FACING_FRONT", "REJECT_CONFIDENCE", "Labels", "label_markers",

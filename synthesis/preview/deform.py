@@ -47,12 +47,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from db.errors import InputError
 from db.layout import Layout
+from synthesis.preview.lip_split import MOUTH_NEAR_MM, mouth_cut_vertices, one_ring_centroid_y, side_by_connection
 from synthesis.preview.roles import LOWER, NOT_LIP, UPPER, MarkerRoles, marker_roles
 
 KERNELS = ("thin_plate", "gaussian")
@@ -66,11 +65,6 @@ SLIT_FAN_SLOPE = 1.0
 SLIT_FAN_MIN_MM = 1.0
 #: A vertex of a closed mesh this close (mm) to the slit line takes the side of its triangles' centroid.
 SLIT_TIE_MM = 0.3
-#: Over a mesh with a cut slit, graph distances are followed this far (mm) from the lip markers.
-LIP_GRAPH_LIMIT_MM = 60.0
-#: A triangle joining upper and lower vertices is part of the mouth opening when all its vertices lie
-#: within this distance (mm) of a lip marker.
-MOUTH_NEAR_MM = 12.0
 #: The upper lip's edge: upper-side vertices within this distance (mm) of the neutral slit line.
 LIP_EDGE_MM = 1.5
 #: A mesh whose vertices are this far (mm, median over markers) from the markers is not in their frame.
@@ -108,70 +102,6 @@ def _rbf_weights(points: np.ndarray, centres: np.ndarray, kind: str, smoothing: 
                            np.ones((len(block), 1)), block / 100.0])
         out[s:s + 4096] = basis @ coef
     return out
-
-
-def _edges(faces: np.ndarray) -> np.ndarray:
-    return np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-
-
-def _mouth_cut_vertices(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRoles) -> np.ndarray:
-    """Vertices on mesh boundary edges near the lips: the rows of a slit cut into the mesh."""
-    edges = np.sort(_edges(faces), axis=1)
-    unique, count = np.unique(edges, axis=0, return_counts=True)
-    boundary = np.unique(unique[count == 1])
-    if not len(boundary):
-        return boundary
-    lips = roles.neutral_mm[roles.is_lip]
-    near = cKDTree(lips).query(vertices[boundary])[0] < MOUTH_NEAR_MM
-    return boundary[near]
-
-
-def _side_by_connection(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRoles,
-                        fallback: np.ndarray) -> np.ndarray:
-    """1 where a vertex is nearer (over the mesh edges) to an upper-lip marker than to a lower-lip
-    one, 0 where nearer a lower one; ``fallback`` where neither lies within LIP_GRAPH_LIMIT_MM.
-
-    The two rows of the cut coincide at the neutral, so the vertex nearest an inner-lip marker may be
-    the other lip's copy of the slit row (a measured neutral is a fraction of a mm off; on a coarse
-    mesh the slit row is the nearest row): each lip grows from the vertices nearest its markers on
-    its own side of the cut, off the cut, and from the cut vertices whose triangles all lie on its side
-    (an upper-lip copy has its triangles above it; the joined corners, with triangles on both sides,
-    seed neither)."""
-    edges = _edges(faces)
-    length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1) + 1e-9
-    v = len(vertices)
-    graph = coo_matrix((length, (edges[:, 0], edges[:, 1])), shape=(v, v)).tocsr()
-    cut = _mouth_cut_vertices(vertices, faces, roles)
-    off_cut = np.ones(v, dtype=bool)
-    off_cut[cut] = False
-    order = np.argsort(vertices[cut, 0], kind="stable")
-    cut_y = np.interp(vertices[:, 0], vertices[cut[order], 0], vertices[cut[order], 1])
-    height = vertices[:, 1] - cut_y  # above the mesh's own cut > 0
-    tri_y = vertices[faces, 1].mean(axis=1)
-    lowest = np.full(v, np.inf)
-    highest = np.full(v, -np.inf)
-    np.minimum.at(lowest, faces.ravel(), np.repeat(tri_y, 3))
-    np.maximum.at(highest, faces.ravel(), np.repeat(tri_y, 3))
-    cut_side = np.where(lowest[cut] > vertices[cut, 1], 1.0, np.where(highest[cut] < vertices[cut, 1], -1.0, 0.0))
-    reach = []
-    for code, sign in ((UPPER, 1.0), (LOWER, -1.0)):
-        pool = np.flatnonzero(off_cut & (sign * height >= 0))
-        nearest = pool[cKDTree(vertices[pool]).query(roles.neutral_mm[roles.lip_side == code])[1]]
-        seeds = np.unique(np.concatenate([nearest, cut[cut_side == sign]]))
-        reach.append(dijkstra(graph, directed=False, indices=seeds, min_only=True, limit=LIP_GRAPH_LIMIT_MM))
-    up, lo = reach
-    out = fallback.copy()
-    known = np.isfinite(up) | np.isfinite(lo)
-    out[known] = (up[known] <= lo[known]).astype(np.float64)
-    return out
-
-
-def _one_ring_centroid_y(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V,) mean y of the centroids of the triangles around each vertex (the vertex's own y if none)."""
-    cy = vertices[faces, 1].mean(axis=1)
-    total = np.bincount(faces.ravel(), weights=np.repeat(cy, 3), minlength=len(vertices))
-    count = np.bincount(faces.ravel(), minlength=len(vertices))
-    return np.where(count > 0, total / np.maximum(count, 1), vertices[:, 1])
 
 
 class FaceDeformer:
@@ -266,12 +196,12 @@ class FaceDeformer:
         slit = roles.slit_y_at(x)
         above = (y >= slit).astype(np.float64)
         if self.faces is not None and len(self.faces):
-            self.has_cut = len(_mouth_cut_vertices(verts, self.faces, roles)) > 0
+            self.has_cut = len(mouth_cut_vertices(verts, self.faces, roles)) > 0
             if self.has_cut:  # the mesh has its own slit: each vertex belongs to the lip it is connected to
-                above = _side_by_connection(verts, self.faces, roles, above)
+                above = side_by_connection(verts, self.faces, roles, above)
             else:  # a closed mesh: vertices on the slit line go by the triangles around them
                 tie = np.abs(y - slit) < SLIT_TIE_MM
-                centroid_y = _one_ring_centroid_y(verts, self.faces)
+                centroid_y = one_ring_centroid_y(verts, self.faces)
                 above[tie] = (centroid_y[tie] >= slit[tie]).astype(np.float64)
         beyond = np.maximum(x_right - x, x - x_left)
         fan = beyond > 0
