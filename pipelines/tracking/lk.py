@@ -79,8 +79,9 @@ class LKTracker:
         conf = seeded.astype(np.float64)
         prev = None
         stage = f"tracking {Path(video_path).name}"
-        frames_in = stream_frames(video_path, frames, scale, source, request.kept_frames)
-        for done, (index, gray) in enumerate(frames_in, start=1):
+        # the stream stays a temporary of the loop: a cancelled run drops it, which stops its decoding
+        for done, (index, gray) in enumerate(
+                stream_frames(video_path, frames, scale, source, request.kept_frames), start=1):
             if prev is not None:
                 alive = np.flatnonzero(np.isfinite(uv).all(axis=1))
                 new_uv = np.full_like(uv, np.nan)
