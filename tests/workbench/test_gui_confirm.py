@@ -141,6 +141,26 @@ def test_w_swaps_the_two_names_over_the_whole_take(qtbot, capture):
     w.close()
 
 
+def test_shift_a_accepts_the_names_here_and_in_every_other_take_that_asks(qtbot, capture):
+    add_names_to_confirm(capture, "ba")  # both units ask about the same names
+    w = open_main_window(qtbot, capture)
+    a, b = CONFIRM_PAIR
+    assert [(t, m) for t, m, _ in confirm_items(w)] == [("ba", a), ("ba", b), ("ba", CONFIRM_ALONE),
+                                                         ("ma", a), ("ma", b), ("ma", CONFIRM_ALONE)]
+    qtbot.keyClick(w, Qt.Key.Key_P)
+    assert w.session.current.name == "ba"
+    qtbot.keyClick(w, Qt.Key.Key_A, Qt.KeyboardModifier.ShiftModifier)
+    qtbot.waitUntil(lambda: not w.runner.busy and bool(journalled(capture, "ma")), timeout=30000)
+    qtbot.waitUntil(lambda: not w.status_runner.busy, timeout=30000)  # the problems list read again
+    assert journalled(capture, "ba") == [f"accept name {a}", f"accept name {b}"]
+    assert journalled(capture, "ma") == [f"accept name {a}", f"accept name {b}"]
+    assert [(t, m) for t, m, _ in confirm_items(w)] == [("ba", CONFIRM_ALONE), ("ma", CONFIRM_ALONE)]
+    assert "1 more take" in w.statusBar().currentMessage()
+    assert w.undo_stack.count() == 1  # here: one undo step, as A
+    assert [f.marker for f in UnitSession.open(capture, "ma").to_confirm] == [CONFIRM_ALONE]
+    w.close()
+
+
 def test_the_keys_without_a_name_to_confirm_say_what_to_do(qtbot, capture):
     w = open_main_window(qtbot, capture)  # unit ba: nothing to confirm there
     w.tracks.select_marker(10)
@@ -155,7 +175,7 @@ def test_the_keys_without_a_name_to_confirm_say_what_to_do(qtbot, capture):
 
 def test_the_keys_are_in_the_help_and_in_docs_gui():
     keys = {name: key for name, key, _ in SHORTCUTS}
-    assert (keys["accept_name"], keys["swap_names"]) == ("A", "W")
+    assert (keys["accept_name"], keys["swap_names"], keys["accept_name_all"]) == ("A", "W", "Shift+A")
     assert len(set(keys.values())) == len(keys)  # no key does two things
     text = (DOCS / "gui.md").read_text(encoding="utf-8")
     for line in shortcuts_markdown().splitlines():

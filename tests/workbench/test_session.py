@@ -12,7 +12,14 @@ import pytest
 from db.errors import InputError
 from pipelines.build.work_files import StoredLabels
 from pipelines.labeling.flags import LabelFlag
-from tests.workbench.gui_capture import GAP_FRAMES, GAP_MARKER, make_tiny_capture
+from tests.workbench.gui_capture import (
+    CONFIRM_ALONE,
+    CONFIRM_PAIR,
+    GAP_FRAMES,
+    GAP_MARKER,
+    add_names_to_confirm,
+    make_tiny_capture,
+)
 from workbench.session import (
     AcceptName,
     CaptureSession,
@@ -275,6 +282,24 @@ def test_retrack_forward_fills_a_gap_back_from_where_the_marker_is_found_again(t
     MoveMarker(cam=1, frame=9, marker=20, uv_px=tuple(truth[9, 20])).do(s)
     Retrack(cam=1, frame=9, markers=(20,), direction=-1).do(s)
     assert all(d == -1 for _, d, _ in tracker.calls) and len(tracker.calls) == 1
+
+
+def test_a_name_every_take_asks_about_is_accepted_in_the_others_each_in_its_own_journal(tiny):
+    for unit in ("ba", "ma"):
+        add_names_to_confirm(tiny.root, unit)
+    a, b = CONFIRM_PAIR
+    session = CaptureSession.open(tiny.root)
+    here = session.select("ma")
+    AcceptName(marker=here.marker_index(a)).do(here)  # answered in the window
+    seen = []
+    assert session.accept_name_in_takes(a, skip=["ma"], progress=lambda *args: seen.append(args)) == ["ba"]
+    assert seen[-1][1:] == (1, 1)
+    other = UnitSession.open(tiny.root, "ba")
+    assert [f.marker for f in other.to_confirm] == [b, CONFIRM_ALONE]  # only that name, only there
+    assert [f.marker for f in UnitSession.open(tiny.root, "ma").to_confirm] == [b, CONFIRM_ALONE]
+    assert session.accept_name_in_takes(a, skip=["ma"]) == []  # nothing left to answer
+    other.undo_edit()  # that take's undo takes its own answer back
+    assert [f.marker for f in UnitSession.open(tiny.root, "ba").to_confirm] == [a, b, CONFIRM_ALONE]
 
 
 def test_a_name_to_confirm_is_accepted_or_swapped_journalled_and_undone(tiny):

@@ -192,6 +192,8 @@ class MainWindow(BuildActions, ReviewActions, QMainWindow):
         self._action("accept_name", "Names to confirm: the names are &right", lambda: self.editor.accept_name(), edit)
         self._action("swap_names", "Names to confirm: s&wap the two names over the take",
                      lambda: self.editor.swap_names(), edit)
+        self._action("accept_name_all", "Names to confirm: right here and in &every take that asks",
+                     self.accept_name_in_every_take, edit)
         edit.addSeparator()
         self._action("drop_unfit", "&Drop edits that no longer fit", self.drop_unfit_edits, edit)
         view = bar.addMenu("&View")

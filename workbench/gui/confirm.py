@@ -9,7 +9,9 @@ view; then one key answers:
   for the marker, and for its partner too when the partner's own "confirm" names this marker (one
   undo step: the pair is one question);
 - ``W`` (:meth:`ConfirmActions.swap_names`): the two names are exchanged over the whole take
-  (``SwapMarkers`` 0..last), which answers both.
+  (``SwapMarkers`` 0..last), which answers both;
+- ``Shift+A`` (the window's ``accept_name_in_every_take``): ``A`` here, then the same names accepted
+  in every other take that asks about them.
 
 Both go through the one undo stack and the journal; ``name_answered`` then tells the window, which
 drops the answered items from the problems list and shows the next one.
@@ -28,6 +30,8 @@ class ConfirmActions:
 
     #: (marker, partner) under review, or None
     confirm_pair: tuple[int, int] | None = None
+    #: the names the last ``A`` accepted
+    accepted_names: list[str] = []
 
     def review_name(self, marker: int, partner: int) -> None:
         """Show frame 0 with ``marker`` and ``partner`` selected and named in every view."""
@@ -80,6 +84,7 @@ class ConfirmActions:
             ok = all(self._push(AcceptName(marker=k)) for k in markers)
             self.undo_stack.endMacro()
         if ok:
+            self.accepted_names = [names[k] for k in markers]
             self._answered(f"{' and '.join(names[k] for k in markers)}: name(s) accepted")
         return ok
 

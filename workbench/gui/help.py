@@ -29,6 +29,8 @@ SHORTCUTS: tuple[tuple[str, str, str], ...] = (
     ("accept_name", "A", "A name to confirm (a 'confirm name' problem, shown at frame 0 with its partner): the names "
                          "are right"),
     ("swap_names", "W", "A name to confirm: swap it with its partner's over the whole take"),
+    ("accept_name_all", "Shift+A", "A name to confirm: the names are right, here and in every other take that "
+                                   "asks about them (each take's undo takes its own answer back)"),
     ("zoom_in", "+", "Zoom the views in"),
     ("zoom_out", "-", "Zoom the views out"),
     ("fit", "0", "Fit the views to the window"),

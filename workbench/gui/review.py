@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from PySide6.QtCore import QTimer
+
 from db.c3d_io import export_units_c3d
 from db.errors import InputError
 from db.reader import read_database
@@ -56,6 +58,36 @@ class ReviewActions:
         unit = self.session.current if self.session else None
         if unit is not None and unit.has_tracks:
             self.problems.set_to_confirm(unit.name, {f.marker for f in unit.to_confirm})
+
+    def accept_name_in_every_take(self) -> bool:
+        """``Shift+A``: the names under review are right here (as ``A``: one undo step) and in every
+        other take that asks to confirm them, in the background with progress
+        (:meth:`workbench.session.CaptureSession.accept_name_in_takes`: each take's own journal, which
+        that take's undo takes back).  A name pass 1 doubted in most units is asked about in every unit
+        (docs/labeling.md, "Confirm"); once checked, one key answers them all."""
+        session = self.session
+        if session is None or session.is_mocap:
+            return bool(session is not None and self.editor.accept_name())
+        if self.runner.busy:
+            self.show_error(f"'{self.runner.label}' is still running: wait or Cancel it")
+            return False
+        unit = session.current
+        if not self.tracks.accept_name():
+            return False
+        names = list(self.tracks.accepted_names)
+
+        def job(progress):
+            return sorted({take for name in names
+                           for take in session.accept_name_in_takes(name, skip=[unit.name], progress=progress)})
+
+        def done(takes: list[str]) -> None:
+            text = (f"{' and '.join(names)}: accepted in {unit.name} and {len(takes)} more take(s); each take's "
+                    "undo takes its own answer back")
+            # after the runner's own "...: done", which follows this callback
+            QTimer.singleShot(0, lambda: self.statusBar().showMessage(text, 15000))
+            self.refresh_statuses()
+
+        return self.runner.run("accepting the name in every take", job, done)
 
     def _name_answered(self) -> None:
         """A name was accepted or swapped: its item leaves the list and the next one is shown."""

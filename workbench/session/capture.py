@@ -19,9 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from db.errors import InputError
+from db.progress import Progress, silent
 from pipelines.build.work_files import StoredTracks, TakeFiles
 from pipelines.capture.folder import Capture, Take, open_capture
 from pipelines.capture.workspace import Workspace
+from workbench.session.commands import AcceptName
 from workbench.session.mocap_triage import triage_mocap
 from workbench.session.mocap_unit import MocapUnitSession
 from workbench.session.triage import CHECK, FIX, CaptureTriage, triage_capture
@@ -31,6 +33,8 @@ from workbench.session.unit import LOW_CONFIDENCE, UnitSession
 STATES = ("not run", "tracked", "measured", "flagged", "fixed", "exported")
 #: How many of a take's problems the unit list shows (the problems list has them all).
 SHOWN_PROBLEMS = 3
+#: Progress stage of :meth:`CaptureSession.accept_name_in_takes`.
+ACCEPT_STAGE = "accepting the name in the other takes"
 
 
 @dataclass(frozen=True)
@@ -174,3 +178,24 @@ class CaptureSession:
     def reload(self) -> UnitSession | None:
         """Re-read the current take from the working folder (after a build step rewrote it)."""
         return self.select(self.current.name) if self.current is not None else None
+
+    def accept_name_in_takes(self, marker: str, skip: Iterable[str] = (), progress: Progress = silent) -> list[str]:
+        """The operator's answer to a name every take asks about (the speaker's template carries a
+        name pass 1 doubted in most units, so each unit flags it "confirm"): ``marker``'s name is
+        right in every take that still asks to confirm it, but ``skip`` (the take answered in the
+        window).  One :class:`~workbench.session.commands.AcceptName` in each take's own journal, which
+        that take's undo takes back.  Returns the takes answered, in take order."""
+        if self.is_mocap:
+            return []
+        skipped = set(skip)
+        asking = [name for name in self.takes if name not in skipped]
+        done = []
+        for i, name in enumerate(asking):
+            progress(ACCEPT_STAGE, i, len(asking))
+            unit = UnitSession(self.capture, self.workspace, self._take(name), tracker=self.tracker)
+            if unit.has_tracks and marker in {f.marker for f in unit.to_confirm}:
+                AcceptName(marker=unit.marker_index(marker)).do(unit)
+                done.append(name)
+        progress(ACCEPT_STAGE, len(asking), len(asking))
+        self._triage = None  # the answered flags leave the problems at the next triage
+        return done
