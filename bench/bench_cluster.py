@@ -58,7 +58,7 @@ def main() -> None:
         tmp = Path(tmp)
         captures = copies(args.capture, args.copies, tmp / "captures")
         local = timed_builds(captures, tmp / "local", BuildSettings(jobs=args.workers))
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                           silence_logs=40) as cluster:
             at_once = timed_builds(captures, tmp / "cluster",
                                    BuildSettings(jobs=args.workers, scheduler=cluster.scheduler_address))

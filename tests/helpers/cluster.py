@@ -14,10 +14,12 @@ from db.errors import InputError
 
 @contextmanager
 def local_cluster(workers: int = 2):
-    """A LocalCluster of ``workers`` worker processes of one thread each; yields its address."""
+    """A LocalCluster of ``workers`` worker processes of one thread each; yields its address.  Its
+    dashboard takes a free port: with None distributed still asked for 8787, which two test
+    processes' clusters at once fight over (a UserWarning under ``make test``)."""
     from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as cluster:
         yield cluster.scheduler_address
 
