@@ -32,6 +32,7 @@ COINCIDENT_SIDE_MM = 0.3
 #: neighbours between the speaker's face and the layout.
 FILL_SIGMA_MM = 6.0
 
+
 def speaker_template(first_frames_mm: list[np.ndarray], layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     """The speaker's neutral face from first frames already in the canonical head frame (each (K, 3),
     NaN = not measured): per-marker median.  Returns ``template_mm (K, 3)`` and ``measured (K,)``;

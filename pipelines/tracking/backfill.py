@@ -27,6 +27,7 @@ nothing is interpolated.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -105,10 +106,10 @@ def track_filled(tracker, video_path: str | Path, start_uv_px: np.ndarray, guide
     (:func:`backfill`), on the frames the forward run kept (:class:`~pipelines.tracking.base.KeptFrames`).
     LK is the plain comparison tracker and a backward run has no forward fill:
     both are returned as run."""
-    fills = request.get("direction", 1) > 0 and getattr(tracker, "name", "") == "ssd"
-    if fills and request.get("kept_frames") is None:
-        request["kept_frames"] = KeptFrames()  # the backward runs take the forward run's frames
     asked = TrackRequest(start_uv_px, guide_groups=guide_groups, **request)
+    fills = asked.direction > 0 and getattr(tracker, "name", "") == "ssd"
+    if fills and asked.kept_frames is None:
+        asked = replace(asked, kept_frames=KeptFrames())  # the backward runs take the forward run's frames
     result = tracker.track(video_path, asked, progress)
     if fills:
         result = backfill(tracker, video_path, result, asked, markers=markers)

@@ -196,9 +196,10 @@ class FaceDeformer:
         slit = roles.slit_y_at(x)
         above = (y >= slit).astype(np.float64)
         if self.faces is not None and len(self.faces):
-            self.has_cut = len(mouth_cut_vertices(verts, self.faces, roles)) > 0
+            cut = mouth_cut_vertices(verts, self.faces, roles)
+            self.has_cut = len(cut) > 0
             if self.has_cut:  # the mesh has its own slit: each vertex belongs to the lip it is connected to
-                above = side_by_connection(verts, self.faces, roles, above)
+                above = side_by_connection(verts, self.faces, roles, above, cut)
             else:  # a closed mesh: vertices on the slit line go by the triangles around them
                 tie = np.abs(y - slit) < SLIT_TIE_MM
                 centroid_y = one_ring_centroid_y(verts, self.faces)

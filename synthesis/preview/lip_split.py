@@ -41,9 +41,10 @@ def mouth_cut_vertices(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRol
 
 
 def side_by_connection(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRoles,
-                       fallback: np.ndarray) -> np.ndarray:
+                       fallback: np.ndarray, cut: np.ndarray) -> np.ndarray:
     """1 where a vertex is nearer (over the mesh edges) to an upper-lip marker than to a lower-lip
     one, 0 where nearer a lower one; ``fallback`` where neither lies within LIP_GRAPH_LIMIT_MM.
+    ``cut``: the vertices of the mesh's own slit (:func:`mouth_cut_vertices`, not empty).
 
     The two rows of the cut coincide at the neutral, so the vertex nearest an inner-lip marker may be
     the other lip's copy of the slit row (a measured neutral is a fraction of a mm off; on a coarse
@@ -55,7 +56,6 @@ def side_by_connection(vertices: np.ndarray, faces: np.ndarray, roles: MarkerRol
     length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1) + 1e-9
     v = len(vertices)
     graph = coo_matrix((length, (edges[:, 0], edges[:, 1])), shape=(v, v)).tocsr()
-    cut = mouth_cut_vertices(vertices, faces, roles)
     off_cut = np.ones(v, dtype=bool)
     off_cut[cut] = False
     order = np.argsort(vertices[cut, 0], kind="stable")

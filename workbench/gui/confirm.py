@@ -13,8 +13,9 @@ view; then one key answers:
 - ``Shift+A`` (the window's ``accept_name_in_every_take``): ``A`` here, then the same names accepted
   in every other take that asks about them.
 
-Both go through the one undo stack and the journal; ``name_answered`` then tells the window, which
-drops the answered items from the problems list and shows the next one.
+``A`` and ``W`` go through the one undo stack and the journal (``Shift+A``'s other takes through
+their own journals); ``name_answered`` then tells the window, which drops the answered items from the
+problems list and shows the next one.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class ConfirmActions:
     #: (marker, partner) under review, or None
     confirm_pair: tuple[int, int] | None = None
     #: the names the last ``A`` accepted
-    accepted_names: list[str] = []
+    accepted_names: tuple[str, ...] = ()
 
     def review_name(self, marker: int, partner: int) -> None:
         """Show frame 0 with ``marker`` and ``partner`` selected and named in every view."""
@@ -84,7 +85,7 @@ class ConfirmActions:
             ok = all(self._push(AcceptName(marker=k)) for k in markers)
             self.undo_stack.endMacro()
         if ok:
-            self.accepted_names = [names[k] for k in markers]
+            self.accepted_names = tuple(names[k] for k in markers)
             self._answered(f"{' and '.join(names[k] for k in markers)}: name(s) accepted")
         return ok
 

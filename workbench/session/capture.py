@@ -188,14 +188,14 @@ class CaptureSession:
         if self.is_mocap:
             return []
         skipped = set(skip)
-        asking = [name for name in self.takes if name not in skipped]
+        others = [name for name in self.takes if name not in skipped]
         done = []
-        for i, name in enumerate(asking):
-            progress(ACCEPT_STAGE, i, len(asking))
+        for i, name in enumerate(others):
+            progress(ACCEPT_STAGE, i, len(others))
             unit = UnitSession(self.capture, self.workspace, self._take(name), tracker=self.tracker)
             if unit.has_tracks and marker in {f.marker for f in unit.to_confirm}:
                 AcceptName(marker=unit.marker_index(marker)).do(unit)
                 done.append(name)
-        progress(ACCEPT_STAGE, len(asking), len(asking))
+        progress(ACCEPT_STAGE, len(others), len(others))
         self._triage = None  # the answered flags leave the problems at the next triage
         return done
