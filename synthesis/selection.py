@@ -100,10 +100,13 @@ def frames_at(xyz_mm: np.ndarray, indices: np.ndarray) -> np.ndarray:
 
 
 def frame_times(n: int, m: int) -> np.ndarray:
-    """(M,) t_j = j (N-1)/(M-1): where in the unit (source frames) the speaker is at output frame j."""
+    """(M,) t_j = j (N-1)/(M-1): where in the unit (source frames) the speaker is at output frame j.
+    The product j (N-1) is taken before the division, so every t_j is the correctly rounded quotient:
+    the last is exactly N-1 and a whole time is exactly whole (with the step (N-1)/(M-1) first,
+    n=24, m=22 ended at 23.000000000000004, past the unit's last frame)."""
     if m == 1:
         return np.array([(n - 1) / 2.0])
-    return np.arange(m) * ((n - 1) / (m - 1))
+    return np.arange(m) * float(n - 1) / (m - 1)
 
 
 def upsample_indices(n: int, m: int) -> np.ndarray:

@@ -42,6 +42,16 @@ def _opening(n: int = 13, k: int = 4, seed: int = 0) -> np.ndarray:
     return xyz + rng.normal(scale=0.01, size=xyz.shape)
 
 
+def test_frame_times_end_on_the_last_frame_and_whole_times_are_whole():
+    # hypothesis found n=24, m=22: the step taken first made the last time 23.000000000000004
+    for n in range(2, 61):
+        for m in range(2, 61):
+            t = frame_times(n, m)
+            assert t[0] == 0.0 and t[-1] == n - 1, (n, m)
+            whole = (np.arange(m) * (n - 1)) % (m - 1) == 0
+            np.testing.assert_array_equal(t[whole], np.arange(m)[whole] * (n - 1) // (m - 1))
+
+
 @settings(max_examples=80, deadline=None)
 @given(n=st.integers(1, 25), m=st.integers(0, 40), method=st.sampled_from(METHODS), seed=st.integers(0, 999))
 def test_selection_properties(n, m, method, seed):
